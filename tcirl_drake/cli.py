@@ -1,0 +1,173 @@
+"""Command line: ``tcirl-drake run|learn ...``.
+
+A mistake the user can make (a bad scenario or log, an impossible grid, demonstrations
+that teach nothing) ends in one sentence on stderr and exit status 2; anything else is a
+bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from tcirl_drake.learning.constraints import ConstraintError
+from tcirl_drake.learning.demo_log import DemoLogError, read_demonstration_logs
+from tcirl_drake.learning.maxent_irl import IrlError, IrlSettings
+from tcirl_drake.learning.mdp import MdpTooLarge
+from tcirl_drake.learning.model import LearningSettings, extend_task_model, learn_task_model
+from tcirl_drake.learning.planning import END
+from tcirl_drake.report import (constraints_text, counts_text, extension_text, model_json,
+                                plain, table1_rows, table1_text)
+from tcirl_drake.scenario import Scenario, ScenarioError, load_scenario
+from tcirl_drake.task.grid import AssemblyGrid, GridError
+from tcirl_drake.task.rules import RuleError
+from tcirl_drake.task.stock import StockError
+from tcirl_drake.task.style import StyleError
+
+USER_ERRORS = (ScenarioError, DemoLogError, ConstraintError, IrlError, GridError, MdpTooLarge,
+               StyleError, RuleError, StockError)
+
+
+class CliError(Exception):
+    """A usage problem found by the command line itself."""
+
+
+def learning_settings(scenario: Scenario) -> LearningSettings:
+    le = scenario.learning
+    return LearningSettings(le.p_he, le.gamma,
+                            IrlSettings(le.irl_l2, le.irl_tolerance, le.irl_max_iterations))
+
+
+def _cmd_run(args) -> int:
+    from tcirl_drake.learning.scripted import ScriptedPerson
+    from tcirl_drake.scripted_run import TrackerFaults, run_scripted
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("out") / (scenario.name or Path(args.scenario).stem)
+    out.mkdir(parents=True, exist_ok=True)
+    teacher, worker = scenario.teaching.human, scenario.collaboration_human
+    person = ScriptedPerson(teacher.style(), teacher.attribute_rules(), teacher.tool_hand,
+                            error_rate=teacher.error_rate)
+    collaborator = ScriptedPerson(worker.style(), worker.attribute_rules(), worker.tool_hand)
+    sensor = scenario.sensor
+    tracker = TrackerFaults(sensor.rate_hz, sensor.dropout_rate, sensor.misidentification_rate)
+    workcell = scenario.workcell
+    catalogue = workcell.catalogue()
+    demo_grid = scenario.teaching.grid.grid()
+    collab_grid = scenario.collaboration.grid.grid()
+    print(f"Scenario {scenario.source}: teach on {demo_grid} x{scenario.teaching.demonstrations}, "
+          f"collaborate on {collab_grid}")
+    print("Teaching phase: scripted demonstrations with the scenario's tracker faults (no "
+          "physics yet: the simulated workcell will replace them; hand positions and "
+          "position noise need it)")
+    started = time.perf_counter()
+    run = run_scripted(person, demo_grid, collab_grid, catalogue,
+                       workcell.stack_placement().stock(catalogue), workcell.arm_homes(),
+                       scenario.teaching.demonstrations, learning_settings(scenario),
+                       scenario.collaboration.human_first_placements, out, tracker,
+                       scenario.random_seed, collaborator)
+    elapsed = time.perf_counter() - started
+    for path in run.log_paths:
+        print(f"  wrote {path}")
+    print()
+    print(constraints_text(run.model))
+    print()
+    print(extension_text(run.extended))
+    print()
+    record = run.record
+    print(f"Collaboration on {collab_grid}: the person placed "
+          + ", ".join(collab_grid.label(k) for k in record.initial) + ", then the robot assisted:")
+    print(table1_text(collab_grid, record.steps, record.final_placed))
+    if record.stopped_reason:
+        print(f"Stopped: {record.stopped_reason}")
+    counts = record.counts()
+    print()
+    print("Table III counts: " + counts_text(counts))
+    print(f"Wall time (teach + learn + extend + collaborate): {elapsed:.3f} s")
+    report = {"scenario": scenario.source, "model": model_json(run.model),
+              "collaboration": {"grid": str(collab_grid), "initial": list(record.initial),
+                                "table1": table1_rows(collab_grid, record.steps),
+                                "final": list(record.final_placed),
+                                "stopped": record.stopped_reason,
+                                "counts": {k: list(v) for k, v in counts.items()}},
+              "demonstration_logs": [str(p) for p in run.log_paths],
+              "timing_s": {"total_wall": elapsed}}
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(plain(report), indent=2) + "\n")
+        print(f"Report written to {args.json}")
+    return 0
+
+
+def _parse_after(text: str | None, grid: AssemblyGrid) -> list[int]:
+    if not text:
+        return []
+    try:
+        placed = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise CliError(f"--after takes location numbers separated by commas, not {text!r}") from None
+    for location in placed:
+        grid.col_row(location)
+    if len(set(placed)) != len(placed):
+        raise CliError(f"--after names a location twice: {text}")
+    return placed
+
+
+def _cmd_learn(args) -> int:
+    logs = read_demonstration_logs(args.logs)
+    settings = LearningSettings(args.p_he, args.gamma)
+    model = learn_task_model(logs, settings)
+    print(constraints_text(model))
+    if args.extend:
+        grid = AssemblyGrid.parse(args.extend)
+        extended = extend_task_model(model, grid)
+        print()
+        print(extension_text(extended))
+        placed = _parse_after(args.after, grid)
+        if placed:
+            plan = extended.value_function.rollout(placed)
+            print(f"Plan after {', '.join(map(str, placed))}: "
+                  + (", ".join(grid.label(a) for a in plan) if plan else "nothing left")
+                  + (", then end" if plan else ""))
+            first = extended.predict(placed)
+            if first != END:
+                print(f"Next location: {grid.label(first)} ({extended.c_loc.describe(first)})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tcirl-drake", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="teach, learn, extend and collaborate on a scenario")
+    run.add_argument("scenario", help="scenario YAML file (see scenarios/README.md)")
+    run.add_argument("--out", help="output folder (default out/<scenario name>)")
+    run.add_argument("--json", help="also write the report as JSON to this file")
+    run.set_defaults(func=_cmd_run)
+    learn = sub.add_parser("learn", help="learn from your own demonstration logs")
+    learn.add_argument("logs", nargs="+", help="demonstration logs (JSON Lines, see README)")
+    learn.add_argument("--extend", metavar="HxW", help="extend the model to this grid, e.g. 4x3")
+    learn.add_argument("--after", metavar="L1,L2", help="plan from the state after these placements")
+    learn.add_argument("--p-he", type=float, default=0.2, help="demonstration error probability")
+    learn.add_argument("--gamma", type=float, default=0.9, help="discount of eqs. 22-23")
+    learn.set_defaults(func=_cmd_learn)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except USER_ERRORS + (CliError,) as e:
+        print(f"tcirl-drake: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("tcirl-drake: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

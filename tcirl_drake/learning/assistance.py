@@ -1,0 +1,96 @@
+"""Robot assistance generation (Sec. IV-B): location -> part -> arm -> fastener -> arm ->
+hands.
+
+Given the predicted location, the parts in stock that satisfy C_loc there are paired with
+the arm whose work home is nearest (minimal Euclidean distance over all arm-part pairs);
+the fastener kind comes from C_obj and is paired with an arm the same way; the hands come
+from C_hand. Ties go to the shorter distance, then the left arm, then stock order, so the
+choice is deterministic. A part is preferred when its fastener is still in stock.
+
+What cannot be served is a typed outcome, not an exception: NoAssistance says which
+location and what is missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from tcirl_drake.learning.constraints import (HandConstraints, LocationConstraints,
+                                              ObjectConstraints)
+from tcirl_drake.task.objects import PartKind, ToolKind
+from tcirl_drake.task.stock import Stock, StockItem
+
+ARMS = ("left", "right")
+
+
+@dataclass(frozen=True)
+class Delivery:
+    """One object for the robot to fetch with ``arm`` and hand to the person's ``hand``."""
+
+    object_id: str
+    kind: PartKind | ToolKind
+    arm: str
+    distance: float       # from the arm's work home to the object (m)
+    hand: str
+
+
+@dataclass(frozen=True)
+class Assistance:
+    location: int
+    part: Delivery
+    tool: Delivery
+
+
+@dataclass(frozen=True)
+class NoAssistance:
+    location: int
+    reason: str           # one sentence for the person
+
+
+def _nearest(items: list[StockItem], arm_homes: Mapping[str, tuple]) -> tuple[StockItem, str, float]:
+    best = None
+    for order, item in enumerate(items):
+        for arm_rank, arm in enumerate(ARMS):
+            d = float(np.linalg.norm(np.subtract(item.position, arm_homes[arm])))
+            key = (round(d, 9), arm_rank, order)
+            if best is None or key < best[0]:
+                best = (key, item, arm, d)
+    return best[1], best[2], best[3]
+
+
+def generate_assistance(location: int, c_loc: LocationConstraints, c_obj: ObjectConstraints,
+                        c_hand: HandConstraints, stock: Stock,
+                        arm_homes: Mapping[str, tuple]) -> Assistance | NoAssistance:
+    label = c_loc.grid.label(location)
+    missing_arms = [arm for arm in ARMS if arm not in arm_homes]
+    if missing_arms:
+        raise ValueError(f"no work-home position for the {missing_arms[0]} arm")
+    parts = [item for item in stock.parts() if c_loc.allows(location, item.kind)]
+    if not parts:
+        return NoAssistance(location, f"no part in stock has {c_loc.describe(location)}, "
+                                      f"which location {label} needs")
+    with_tool = [p for p in parts if c_obj.tool_for(p.kind) is not None]
+    if not with_tool:
+        kinds = ", ".join(sorted({p.kind.name for p in parts}))
+        return NoAssistance(location, f"no fastener is known for the parts that fit location "
+                                      f"{label} ({kinds}): the demonstrations never showed one")
+    in_stock = [p for p in with_tool
+                if any(t.kind == c_obj.tool_for(p.kind) for t in stock.tools())]
+    if not in_stock:
+        tools = ", ".join(sorted({c_obj.tool_for(p.kind).name for p in with_tool}))
+        return NoAssistance(location, f"the fasteners for the parts that fit location {label} "
+                                      f"({tools}) are used up")
+    part, part_arm, part_distance = _nearest(in_stock, arm_homes)
+    tool_kind = c_obj.tool_for(part.kind)
+    tool, tool_arm, tool_distance = _nearest(
+        [t for t in stock.tools() if t.kind == tool_kind], arm_homes)
+    hands = c_hand.hands_for(part.kind, tool_kind)
+    if hands is None:
+        return NoAssistance(location, f"no hand preference was learned for {part.kind.name} "
+                                      f"with {tool_kind.name}")
+    return Assistance(location,
+                      Delivery(part.id, part.kind, part_arm, part_distance, hands[0]),
+                      Delivery(tool.id, tool_kind, tool_arm, tool_distance, hands[1]))

@@ -1,0 +1,293 @@
+"""The three task constraints learned from demonstrations (Sec. III-A).
+
+- C_obj (eqs. 8-10): which tool kind goes with which part kind.
+- C_hand (eqs. 14-15): which hand receives the part and which the tool.
+- C_loc (eqs. 11-13): which attribute values the part at each location must have.
+
+Pt and Ts are sets of kinds (see ``tcirl_drake.task.objects``). Every learner returns the
+probabilities it decided from, so a report can show how strong the evidence was, and lists
+what it could not decide instead of guessing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tcirl_drake.learning.demo_log import DemonstrationLog, DemoLogError
+from tcirl_drake.task.grid import AssemblyGrid
+from tcirl_drake.task.objects import PartKind, ToolKind
+
+# A pair is only evidence when it is held for a while: at least this share of a
+# demonstration's frames (0.5 %, half a second of a 100 s demonstration at any rate), and
+# at least this fraction of the strongest pair's probability. Real holds last about a
+# second; a tracker's misidentified frames are scattered, so they stay far below both.
+MIN_PAIR_SHARE = 0.005
+MIN_SHARE_OF_STRONGEST = 0.1
+
+
+def evidence_threshold(probability: np.ndarray, n_demonstrations: int) -> float:
+    """The eq. 10 / eq. 15 probability below which a pair counts as never seen."""
+    return max(MIN_PAIR_SHARE / n_demonstrations,
+               MIN_SHARE_OF_STRONGEST * float(probability.max(initial=0.0)))
+
+
+class ConstraintError(ValueError):
+    """Demonstrations from which a constraint cannot be learned at all."""
+
+
+def _all_kinds(logs: list[DemonstrationLog]) -> tuple[list[PartKind], list[ToolKind]]:
+    parts, tools = set(), set()
+    for log in logs:
+        parts.update(log.objects.part_kinds)
+        tools.update(log.objects.tool_kinds)
+    return sorted(parts), sorted(tools)
+
+
+@dataclass
+class PairCounts:
+    """A_1k and A_2k of eq. 10 for every demonstration k, divided by L_k.
+
+    ``left_tool[k, i, j]``: share of demonstration k's frames with tool kind i in the left
+    hand and part kind j in the right (A_1k / L_k); ``left_part[k, i, j]``: the opposite
+    (A_2k / L_k)."""
+
+    part_kinds: list[PartKind]
+    tool_kinds: list[ToolKind]
+    left_tool: np.ndarray
+    left_part: np.ndarray
+
+
+def count_hand_pairs(logs: list[DemonstrationLog]) -> PairCounts:
+    if not logs:
+        raise ConstraintError("no demonstrations were given")
+    part_kinds, tool_kinds = _all_kinds(logs)
+    pi = {k: j for j, k in enumerate(part_kinds)}
+    ti = {k: i for i, k in enumerate(tool_kinds)}
+    shape = (len(logs), len(tool_kinds), len(part_kinds))
+    left_tool, left_part = np.zeros(shape), np.zeros(shape)
+    for k, log in enumerate(logs):
+        length = len(log.samples)  # L_k
+        for s in log.samples:
+            left, right = log.kind_of(s.left), log.kind_of(s.right)
+            if isinstance(left, ToolKind) and isinstance(right, PartKind):
+                left_tool[k, ti[left], pi[right]] += 1
+            elif isinstance(left, PartKind) and isinstance(right, ToolKind):
+                left_part[k, ti[right], pi[left]] += 1
+        if length:
+            left_tool[k] /= length
+            left_part[k] /= length
+    return PairCounts(part_kinds, tool_kinds, left_tool, left_part)
+
+
+# ---------------------------------------------------------------- C_obj
+
+@dataclass
+class ObjectConstraints:
+    """C_obj (eq. 8): ``matrix[i, j] = 1`` when part kind j is assembled with tool kind i."""
+
+    part_kinds: list[PartKind]
+    tool_kinds: list[ToolKind]
+    probability: np.ndarray           # eq. 10, N_ts x N_pt
+    matrix: np.ndarray                # C_obj, 0/1
+    inferred: dict[PartKind, tuple[ToolKind, str]] = field(default_factory=dict)
+    unknown: list[PartKind] = field(default_factory=list)
+
+    def tool_for(self, part_kind: PartKind) -> ToolKind | None:
+        if part_kind in self.inferred:
+            return self.inferred[part_kind][0]
+        if part_kind not in self.part_kinds:
+            return None
+        column = self.matrix[:, self.part_kinds.index(part_kind)]
+        return self.tool_kinds[int(np.argmax(column))] if column.any() else None
+
+    def share(self, part_kind: PartKind) -> float:
+        """How much of the evidence for this part kind names its chosen tool (1 = all)."""
+        if part_kind not in self.part_kinds:
+            return 0.0
+        column = self.probability[:, self.part_kinds.index(part_kind)]
+        return float(column.max() / column.sum()) if column.sum() > 0 else 0.0
+
+
+def learn_object_constraints(logs: list[DemonstrationLog], counts: PairCounts | None = None,
+                             candidate_parts: list[PartKind] | None = None
+                             ) -> ObjectConstraints:
+    """Eq. 10 and the arg-max rule below it.
+
+    Beyond the paper: a part kind never held with a tool (listed in ``candidate_parts`` or
+    declared in a log) gets its tool from an attribute that determines the tool in every
+    demonstrated kind. For each attribute, the demonstrated kinds map its values to tools;
+    the attribute *determines* the tool when no value maps to two tools. An unseen kind
+    takes the tool that every determining attribute, whose value it shares with a
+    demonstrated kind, agrees on (e.g. a yellow hex part gets the hex fastener because
+    shape determines the tool and colour does not). When they disagree or none applies,
+    the kind is listed in ``unknown``.
+    """
+    counts = counts or count_hand_pairs(logs)
+    probability = (counts.left_tool + counts.left_part).mean(axis=0)  # eq. 10
+    part_kinds = list(counts.part_kinds)
+    for kind in candidate_parts or []:
+        if kind not in part_kinds:
+            part_kinds.append(kind)
+    part_kinds.sort()
+    full = np.zeros((len(counts.tool_kinds), len(part_kinds)))
+    for j, kind in enumerate(counts.part_kinds):
+        full[:, part_kinds.index(kind)] = probability[:, j]
+    threshold = evidence_threshold(full, len(logs))
+    matrix = np.zeros_like(full, dtype=int)
+    for j in range(len(part_kinds)):
+        if full[:, j].max() > threshold:
+            matrix[int(np.argmax(full[:, j])), j] = 1
+    result = ObjectConstraints(part_kinds, list(counts.tool_kinds), full, matrix)
+    if not matrix.any():
+        raise ConstraintError(
+            "no demonstration ever shows a part and a tool held together (one in each hand), "
+            "so no part-tool pair (C_obj) can be learned; check the hand-tracking data")
+    _infer_unseen_tools(result)
+    return result
+
+
+def _infer_unseen_tools(c: ObjectConstraints) -> None:
+    seen = {k: c.tool_for(k) for k in c.part_kinds if c.matrix[:, c.part_kinds.index(k)].any()}
+    attributes = sorted({a for k in seen for a, _ in k.attributes})
+    determining: dict[str, dict[str, ToolKind]] = {}
+    for attribute in attributes:
+        mapping: dict[str, set[ToolKind]] = {}
+        for kind, tool in seen.items():
+            value = kind.get(attribute)
+            if value is not None:
+                mapping.setdefault(value, set()).add(tool)
+        if mapping and all(len(tools) == 1 for tools in mapping.values()):
+            determining[attribute] = {v: next(iter(t)) for v, t in mapping.items()}
+    for kind in c.part_kinds:
+        if kind in seen:
+            continue
+        votes = {attribute: table[kind.get(attribute)]
+                 for attribute, table in determining.items() if kind.get(attribute) in table}
+        if votes and len(set(votes.values())) == 1:
+            c.inferred[kind] = (next(iter(votes.values())), "+".join(sorted(votes)))
+        else:
+            c.unknown.append(kind)
+
+
+# ---------------------------------------------------------------- C_hand
+
+@dataclass
+class HandConstraints:
+    """C_hand (eq. 14): +1 part to the right hand and tool to the left, -1 the opposite,
+    0 for pairs that are not in C_obj or never demonstrated and not inferable."""
+
+    part_kinds: list[PartKind]
+    tool_kinds: list[ToolKind]
+    p_tool_left: np.ndarray      # eq. 15, P(L = ts_i, R = pt_j)
+    p_part_left: np.ndarray      # eq. 15, P(L = pt_j, R = ts_i)
+    matrix: np.ndarray
+    inferred: set[tuple[ToolKind, PartKind]] = field(default_factory=set)
+
+    def hands_for(self, part_kind: PartKind, tool_kind: ToolKind) -> tuple[str, str] | None:
+        """(hand for the part, hand for the tool), or None when C_hand is 0."""
+        if part_kind not in self.part_kinds or tool_kind not in self.tool_kinds:
+            return None
+        h = self.matrix[self.tool_kinds.index(tool_kind), self.part_kinds.index(part_kind)]
+        return {1: ("right", "left"), -1: ("left", "right")}.get(int(h))
+
+
+def learn_hand_constraints(logs: list[DemonstrationLog], c_obj: ObjectConstraints,
+                           counts: PairCounts | None = None) -> HandConstraints:
+    """Eq. 15 for every pair of C_obj.
+
+    Beyond the paper: a pair of C_obj that was never demonstrated (an inferred tool, or a
+    kind the person never held) gets the hand assignment that all demonstrated pairs
+    share, since a person's handedness does not depend on the part's colour; when the
+    demonstrated pairs disagree it stays 0."""
+    counts = counts or count_hand_pairs(logs)
+    shape = (len(c_obj.tool_kinds), len(c_obj.part_kinds))
+    p_tool_left, p_part_left = np.zeros(shape), np.zeros(shape)
+    for j, kind in enumerate(counts.part_kinds):
+        jj = c_obj.part_kinds.index(kind)
+        p_tool_left[:, jj] = counts.left_tool[:, :, j].mean(axis=0)
+        p_part_left[:, jj] = counts.left_part[:, :, j].mean(axis=0)
+    threshold = evidence_threshold(p_tool_left + p_part_left, len(logs))
+    matrix = np.zeros(shape, dtype=int)
+    in_obj = np.zeros(shape, dtype=bool)
+    for j, kind in enumerate(c_obj.part_kinds):
+        tool = c_obj.tool_for(kind)
+        if tool is not None:
+            in_obj[c_obj.tool_kinds.index(tool), j] = True
+    evident = in_obj & (np.maximum(p_tool_left, p_part_left) > threshold)
+    matrix[evident & (p_tool_left > p_part_left)] = 1
+    matrix[evident & (p_part_left > p_tool_left)] = -1
+    result = HandConstraints(c_obj.part_kinds, c_obj.tool_kinds, p_tool_left, p_part_left, matrix)
+    signs = set(matrix[evident].tolist()) - {0}
+    if len(signs) == 1:
+        sign = signs.pop()
+        for i, j in zip(*np.nonzero(in_obj & (matrix == 0))):
+            matrix[i, j] = sign
+            result.inferred.add((c_obj.tool_kinds[i], c_obj.part_kinds[j]))
+    return result
+
+
+# ---------------------------------------------------------------- C_loc
+
+@dataclass
+class UncertainConstraint:
+    """A location where one attribute value is the most common but falls short of eq. 13."""
+
+    location: int
+    attribute: str
+    value: str
+    probability: float
+
+
+@dataclass
+class LocationConstraints:
+    """C_loc (eq. 11): ``required[location]`` maps attribute -> required value."""
+
+    grid: AssemblyGrid
+    required: list[dict[str, str]]
+    probability: list[dict[str, dict[str, float]]] = field(default_factory=list)  # eq. 12
+    uncertain: list[UncertainConstraint] = field(default_factory=list)
+    ambiguous: list[int] = field(default_factory=list)  # set by the extension, eq. 21
+
+    def allows(self, location: int, part_kind: PartKind) -> bool:
+        return all(part_kind.get(a) == v for a, v in self.required[location].items())
+
+    def describe(self, location: int) -> str:
+        req = self.required[location]
+        return ", ".join(f"{a} {v}" for a, v in sorted(req.items())) or "any part"
+
+
+def learn_location_constraints(logs: list[DemonstrationLog], p_he: float) -> LocationConstraints:
+    """Eqs. 12-13: P(ar_i = v_j | location) = count / N_D, a constraint when > 1 - p_he.
+
+    A value that is the most common at a location (more than half the demonstrations) but
+    does not pass eq. 13 is reported in ``uncertain`` rather than silently dropped."""
+    if not 0.0 <= p_he < 0.5:
+        # With p_he >= 0.5 two contradicting values could both pass eq. 13.
+        raise ConstraintError(f"p_he must be at least 0 and below 0.5, not {p_he}")
+    grids = {log.grid for log in logs}
+    if len(grids) != 1:
+        raise DemoLogError("the demonstrations were made on different grids ("
+                           + ", ".join(f"{log.source}: {log.grid}" for log in logs) + ")")
+    grid = grids.pop()
+    n_d = len(logs)
+    counts: list[dict[str, dict[str, int]]] = [dict() for _ in range(grid.n)]
+    for log in logs:
+        for p in log.placements:
+            kind = log.objects[p.part].kind
+            for attribute, value in kind.attributes:
+                per_value = counts[p.location].setdefault(attribute, {})
+                per_value[value] = per_value.get(value, 0) + 1
+    result = LocationConstraints(grid, [dict() for _ in range(grid.n)])
+    for location in range(grid.n):
+        probabilities = {a: {v: c / n_d for v, c in sorted(vals.items())}
+                         for a, vals in sorted(counts[location].items())}
+        result.probability.append(probabilities)
+        for attribute, per_value in probabilities.items():
+            value, p = max(per_value.items(), key=lambda kv: (kv[1], kv[0]))
+            if p > 1.0 - p_he:                       # eq. 13
+                result.required[location][attribute] = value
+            elif p > 0.5:
+                result.uncertain.append(UncertainConstraint(location, attribute, value, p))
+    return result

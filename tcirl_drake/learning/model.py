@@ -1,0 +1,86 @@
+"""The learned task model and its extension: the learning layer's two entry points.
+
+``learn_task_model(logs)`` learns C_obj, C_hand, C_loc and the reward weights from
+demonstration logs; ``extend_task_model(model, grid)`` carries them to a larger grid
+(eqs. 20-21, the new MDP, reward map and value function) without retraining.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+from tcirl_drake.learning.assistance import Assistance, NoAssistance, generate_assistance
+from tcirl_drake.learning.constraints import (HandConstraints, LocationConstraints,
+                                              ObjectConstraints, count_hand_pairs,
+                                              learn_hand_constraints, learn_location_constraints,
+                                              learn_object_constraints)
+from tcirl_drake.learning.demo_log import DemonstrationLog, DemoLogError
+from tcirl_drake.learning.extension import extend_location_constraints
+from tcirl_drake.learning.maxent_irl import IrlResult, IrlSettings, maxent_irl
+from tcirl_drake.learning.mdp import ConstraintGuidedMDP
+from tcirl_drake.learning.planning import END, ValueFunction, value_iteration
+from tcirl_drake.task.grid import AssemblyGrid
+from tcirl_drake.task.objects import PartKind
+from tcirl_drake.task.stock import Stock
+
+
+@dataclass
+class LearningSettings:
+    p_he: float = 0.2       # probability of a demonstration error (eq. 13)
+    gamma: float = 0.9      # discount (eqs. 22-23)
+    irl: IrlSettings = field(default_factory=IrlSettings)
+
+
+@dataclass
+class TaskModel:
+    demo_grid: AssemblyGrid
+    c_obj: ObjectConstraints
+    c_hand: HandConstraints
+    c_loc: LocationConstraints
+    irl: IrlResult
+    settings: LearningSettings
+    n_demonstrations: int
+
+
+def learn_task_model(logs: Sequence[DemonstrationLog], settings: LearningSettings | None = None,
+                     candidate_parts: Sequence[PartKind] = ()) -> TaskModel:
+    settings = settings or LearningSettings()
+    logs = list(logs)
+    if not logs:
+        raise DemoLogError("no demonstration logs were given")
+    counts = count_hand_pairs(logs)
+    c_obj = learn_object_constraints(logs, counts, list(candidate_parts))
+    c_hand = learn_hand_constraints(logs, c_obj, counts)
+    c_loc = learn_location_constraints(logs, settings.p_he)
+    irl = maxent_irl(c_loc.grid, [log.placement_sequence for log in logs], settings.irl)
+    return TaskModel(c_loc.grid, c_obj, c_hand, c_loc, irl, settings, len(logs))
+
+
+@dataclass
+class ExtendedTaskModel:
+    model: TaskModel
+    grid: AssemblyGrid
+    c_loc: LocationConstraints
+    mdp: ConstraintGuidedMDP
+    value_function: ValueFunction
+
+    def predict(self, placed: Sequence[int]) -> int:
+        """Eq. 23 from the state after ``placed``: the next location, or END (-1)."""
+        return self.value_function.choose_after(placed)
+
+    def assist(self, location: int, stock: Stock,
+               arm_homes: Mapping[str, tuple]) -> Assistance | NoAssistance:
+        return generate_assistance(location, self.c_loc, self.model.c_obj, self.model.c_hand,
+                                   stock, arm_homes)
+
+
+def extend_task_model(model: TaskModel, grid: AssemblyGrid) -> ExtendedTaskModel:
+    mdp = ConstraintGuidedMDP(grid)
+    c_loc = extend_location_constraints(model.c_loc, grid)
+    value_function = value_iteration(mdp, model.irl.weights, model.settings.gamma)
+    return ExtendedTaskModel(model, grid, c_loc, mdp, value_function)
+
+
+__all__ = ["LearningSettings", "TaskModel", "ExtendedTaskModel", "learn_task_model",
+           "extend_task_model", "END"]

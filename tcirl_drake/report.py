@@ -1,0 +1,137 @@
+"""Readable and JSON reports of learned models and collaboration runs (Tables I-III)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from tcirl_drake.learning.assistance import Assistance, NoAssistance
+from tcirl_drake.learning.model import ExtendedTaskModel, TaskModel
+from tcirl_drake.learning.planning import END
+
+ARM_LETTER = {"left": "L", "right": "R"}
+
+
+def constraints_text(model: TaskModel) -> str:
+    lines = [f"Learned from {model.n_demonstrations} demonstration(s) on {model.demo_grid}:"]
+    c_obj, c_hand = model.c_obj, model.c_hand
+    lines.append("  C_obj (part kind -> fastener, eq. 10; share of the pair frames):")
+    for kind in c_obj.part_kinds:
+        tool = c_obj.tool_for(kind)
+        if kind in c_obj.inferred:
+            how = f"inferred from {c_obj.inferred[kind][1]} (never demonstrated)"
+        elif tool is None:
+            how = "unknown: never demonstrated, and no attribute decides it"
+        else:
+            how = f"{100 * c_obj.share(kind):.0f}% of frames"
+        hands = c_hand.hands_for(kind, tool) if tool else None
+        hand_text = f"part -> {hands[0]} hand, fastener -> {hands[1]} hand" if hands else "hands unknown"
+        lines.append(f"    {kind.name:18s} -> {tool.name if tool else '?':16s} {how}; {hand_text}")
+    lines.append("  C_loc (eqs. 12-13, p_he = %.2f):" % model.settings.p_he)
+    for location in range(model.demo_grid.n):
+        lines.append(f"    {model.demo_grid.label(location):10s} {model.c_loc.describe(location)}")
+    for u in model.c_loc.uncertain:
+        lines.append(f"    uncertain: {model.demo_grid.label(u.location)} {u.attribute} {u.value} "
+                     f"in {100 * u.probability:.0f}% of demonstrations, below 1 - p_he")
+    irl = model.irl
+    lines.append(f"  MaxEnt IRL (eqs. 18-19): {'converged' if irl.converged else 'NOT converged'} "
+                 f"after {irl.iterations} iterations, log-likelihood {irl.log_likelihood:.4f} "
+                 f"(mean P(step) {irl.mean_step_likelihood:.3f}), largest gradient "
+                 f"{irl.gradient_norm:.1e}")
+    lines.append("  reward weights W: " + ", ".join(f"{n} {w:+.2f}" for n, w in irl.weight_table()
+                                                    if abs(w) >= 0.005))
+    return "\n".join(lines)
+
+
+def extension_text(extended: ExtendedTaskModel) -> str:
+    grid = extended.grid
+    lines = [f"Extended to {grid} (eqs. 20-21), {extended.mdp.n_states:,} states, "
+             f"{extended.mdp.n_actions} actions:"]
+    for row in range(1, grid.rows + 1):
+        cells = [extended.c_loc.describe(grid.index(col, row)) for col in range(1, grid.cols + 1)]
+        lines.append(f"    row {row}: " + " | ".join(cells))
+    if extended.c_loc.ambiguous:
+        lines.append("    equally near to clusters that disagree (only shared attributes kept): "
+                     + ", ".join(grid.label(k) for k in extended.c_loc.ambiguous))
+    return "\n".join(lines)
+
+
+def table1_rows(grid, steps) -> list[dict[str, Any]]:
+    rows = []
+    for step in steps:
+        row = {"state": [step.placed_before[-1], grid.occupancy_string(step.placed_before)],
+               "prediction": step.predicted,
+               "prediction_label": grid.label(step.predicted) if step.predicted != END else "-1 (end)",
+               "wanted": step.wanted}
+        if isinstance(step.outcome, Assistance):
+            row["part"] = {"arm": step.outcome.part.arm, "object": step.outcome.part.object_id,
+                           "kind": step.outcome.part.kind.short, "hand": step.outcome.part.hand}
+            row["tool"] = {"arm": step.outcome.tool.arm, "object": step.outcome.tool.object_id,
+                           "kind": step.outcome.tool.kind.short, "hand": step.outcome.tool.hand}
+        elif isinstance(step.outcome, NoAssistance):
+            row["no_assistance"] = step.outcome.reason
+        rows.append(row)
+    return rows
+
+
+def table1_text(grid, steps, final_placed) -> str:
+    head = f"{'State':24s} {'Prediction':14s} {'Arm':4s} {'Part/Tool':14s} {'Hand':4s}"
+    lines = [head, "-" * len(head)]
+    for row in table1_rows(grid, steps):
+        state = f"[{row['state'][0]}, \"{row['state'][1]}\"]"
+        if "part" in row:
+            p, t = row["part"], row["tool"]
+            lines.append(f"{state:24s} {row['prediction_label']:14s} {ARM_LETTER[p['arm']]:4s} "
+                         f"Part: {p['kind']:8s} {ARM_LETTER[p['hand']]}")
+            lines.append(f"{'':24s} {'':14s} {ARM_LETTER[t['arm']]:4s} Tool: {t['kind']:8s} "
+                         f"{ARM_LETTER[t['hand']]}")
+        else:
+            lines.append(f"{state:24s} {row['prediction_label']:14s} "
+                         f"{row.get('no_assistance', 'N/A')}")
+        if row["wanted"] is not None and row["wanted"] != row["prediction"]:
+            lines.append(f"{'':24s} (the person placed at {grid.label(row['wanted'])})")
+    if len(final_placed) == grid.n:
+        state = f"[{final_placed[-1]}, \"{grid.occupancy_string(final_placed)}\"]"
+        lines.append(f"{state:24s} {'-1 (end)':14s} Stop N/A      N/A")
+    return "\n".join(lines)
+
+
+def counts_text(counts: dict[str, tuple[int, int]]) -> str:
+    total = sum(c for c, _ in counts.values()), sum(t for _, t in counts.values())
+    accuracy = 100.0 * total[0] / total[1] if total[1] else float("nan")
+    return ("  ".join(f"{name}s {c}/{t}" for name, (c, t) in counts.items())
+            + f"  accuracy {accuracy:.0f}%")
+
+
+def model_json(model: TaskModel) -> dict[str, Any]:
+    c_obj, c_hand = model.c_obj, model.c_hand
+    return {
+        "demo_grid": str(model.demo_grid),
+        "demonstrations": model.n_demonstrations,
+        "c_obj": {k.name: (c_obj.tool_for(k).name if c_obj.tool_for(k) else None)
+                  for k in c_obj.part_kinds},
+        "c_obj_inferred": {k.name: attr for k, (_, attr) in c_obj.inferred.items()},
+        "c_hand": {f"{k.name}+{c_obj.tool_for(k).name}": c_hand.hands_for(k, c_obj.tool_for(k))
+                   for k in c_obj.part_kinds if c_obj.tool_for(k)},
+        "c_loc": [dict(r) for r in model.c_loc.required],
+        "c_loc_uncertain": [vars(u) for u in model.c_loc.uncertain],
+        "irl": {"weights": dict(model.irl.weight_table()),
+                "log_likelihood": model.irl.log_likelihood,
+                "converged": model.irl.converged, "iterations": model.irl.iterations},
+    }
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def plain(value):
+    """``value`` with numpy scalars and tuples made JSON-friendly."""
+    return _plain(value)

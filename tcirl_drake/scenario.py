@@ -1,0 +1,363 @@
+"""Scenario files: one YAML file describes a whole run.
+
+The schema is a tree of dataclasses loaded with Drake's ``yaml_load_typed`` (the idiom of
+Drake's ``examples/hardware_sim``). Before Drake loads it, the YAML is checked against
+the same dataclasses so a mistake is reported as one sentence naming the file and the
+field (``scenarios/x.yaml: field teaching.human.order: ...``); afterwards the values are
+checked for meaning (a grid that does not fit the assembly zone, a stock that cannot fill
+the task). Every field is documented in ``scenarios/README.md``.
+
+(No ``from __future__ import annotations`` here: Drake's YAML loader reads the real
+annotation objects of the schema, not strings.)
+"""
+
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from tcirl_drake.task.grid import AssemblyGrid, GridError
+from tcirl_drake.task.layout import GridPlacement, StackPlacement
+from tcirl_drake.task.objects import ObjectCatalogue, paper_catalogue
+from tcirl_drake.task.rules import AttributeRule, AttributeRules, RuleError
+from tcirl_drake.task.style import StyleError, WorkingStyle
+
+MAX_GRID_LOCATIONS = 64
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the file and the field."""
+
+
+@dataclass
+class GridConfig:
+    rows: int = 2
+    cols: int = 2
+
+    def grid(self) -> AssemblyGrid:
+        return AssemblyGrid(self.rows, self.cols)
+
+
+@dataclass
+class RuleConfig:
+    attributes: dict[str, str] = field(default_factory=dict)
+    region: str = "all"
+    rows: list[int] = field(default_factory=list)
+    cols: list[int] = field(default_factory=list)
+
+
+@dataclass
+class HumanConfig:
+    order: str = "rows"
+    line_order: str = "near_to_far"
+    direction: str = "right_to_left"
+    snake: bool = False
+    tool_hand: str = "left"
+    rules: list[RuleConfig] = field(default_factory=list)
+    error_rate: float = 0.0
+
+    def style(self) -> WorkingStyle:
+        return WorkingStyle(self.order, self.line_order, self.direction, self.snake)
+
+    def attribute_rules(self) -> AttributeRules:
+        return AttributeRules(tuple(
+            AttributeRule(dict(r.attributes), r.region, tuple(r.rows), tuple(r.cols))
+            for r in self.rules))
+
+
+@dataclass
+class TeachingConfig:
+    grid: GridConfig = field(default_factory=GridConfig)
+    demonstrations: int = 3
+    human: HumanConfig = field(default_factory=HumanConfig)
+
+
+@dataclass
+class LearningConfig:
+    p_he: float = 0.2
+    gamma: float = 0.9
+    irl_l2: float = 0.1
+    irl_tolerance: float = 1e-6
+    irl_max_iterations: int = 500
+
+
+@dataclass
+class CollaborationConfig:
+    grid: GridConfig = field(default_factory=lambda: GridConfig(4, 3))
+    human_first_placements: int = 2
+    human: typing.Optional[HumanConfig] = None   # None: the person who taught
+
+
+@dataclass
+class SensorConfig:
+    rate_hz: float = 100.0
+    position_noise_m: float = 0.0
+    dropout_rate: float = 0.0
+    misidentification_rate: float = 0.0
+
+
+@dataclass
+class WorkcellConfig:
+    grid_centre: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.0])
+    cell_size: float = 0.07
+    assembly_zone_size: list[float] = field(default_factory=lambda: [0.30, 0.40])  # x, y (m)
+    stack_origin: list[float] = field(default_factory=lambda: [-0.12, -0.30, 0.0])
+    stack_row_step: list[float] = field(default_factory=lambda: [0.06, 0.0, 0.0])
+    stack_col_step: list[float] = field(default_factory=lambda: [0.0, 0.055, 0.0])
+    stack_slots_per_row: int = 12
+    parts_per_kind: int = 2
+    fasteners_per_type: int = 5
+    arm_home_left: list[float] = field(default_factory=lambda: [-0.05, 0.20, 0.20])
+    arm_home_right: list[float] = field(default_factory=lambda: [-0.05, -0.20, 0.20])
+
+    def grid_placement(self) -> GridPlacement:
+        return GridPlacement(tuple(self.grid_centre), self.cell_size)
+
+    def stack_placement(self) -> StackPlacement:
+        return StackPlacement(tuple(self.stack_origin), tuple(self.stack_row_step),
+                              tuple(self.stack_col_step), self.stack_slots_per_row)
+
+    def catalogue(self) -> ObjectCatalogue:
+        return paper_catalogue(self.parts_per_kind, self.fasteners_per_type)
+
+    def arm_homes(self) -> dict[str, tuple[float, float, float]]:
+        return {"left": tuple(self.arm_home_left), "right": tuple(self.arm_home_right)}
+
+
+@dataclass
+class SimulationConfig:
+    time_step: float = 0.002
+    discrete_contact_approximation: str = "sap"
+
+
+@dataclass
+class VisualizationConfig:
+    meshcat: bool = True
+    replay_file: str = "replay.html"
+
+
+@dataclass
+class Scenario:
+    name: str = ""
+    random_seed: int = 0
+    workcell: WorkcellConfig = field(default_factory=WorkcellConfig)
+    teaching: TeachingConfig = field(default_factory=TeachingConfig)
+    learning: LearningConfig = field(default_factory=LearningConfig)
+    collaboration: CollaborationConfig = field(default_factory=CollaborationConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    visualization: VisualizationConfig = field(default_factory=VisualizationConfig)
+    source: str = field(default="<memory>", metadata={"internal": True})
+
+    @property
+    def collaboration_human(self) -> HumanConfig:
+        return self.collaboration.human or self.teaching.human
+
+
+# ---------------------------------------------------------------- structural check
+
+_TYPE_WORDS = {int: "a whole number", float: "a number", str: "text", bool: "true or false"}
+
+
+def _check_shape(value, schema, path: str) -> str | None:
+    """The first mismatch between parsed YAML and the schema type, as 'field: problem'."""
+    origin = typing.get_origin(schema)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(schema) if a is not type(None)]
+        return None if value is None else _check_shape(value, options[0], path)
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(value, dict):
+            return (f"field {path}: must be a mapping of fields, not {value!r}" if path
+                    else f"the file must be a mapping of fields, not {value!r}")
+        hints = typing.get_type_hints(schema)
+        known = {f.name for f in dataclasses.fields(schema) if not f.metadata.get("internal")}
+        for key in value:
+            if key not in known:
+                where = f"{path}.{key}" if path else str(key)
+                close = sorted(known, key=lambda k: _distance(str(key), k))[0]
+                return f"field {where}: unknown field (did you mean {close!r}?)"
+        for key, item in value.items():
+            problem = _check_shape(item, hints[key], f"{path}.{key}" if path else key)
+            if problem:
+                return problem
+        return None
+    if origin is list:
+        if not isinstance(value, list):
+            return f"field {path}: must be a list, not {value!r}"
+        (item_type,) = typing.get_args(schema)
+        for k, item in enumerate(value):
+            problem = _check_shape(item, item_type, f"{path}[{k}]")
+            if problem:
+                return problem
+        return None
+    if origin is dict:
+        if not isinstance(value, dict):
+            return f"field {path}: must be a mapping, not {value!r}"
+        _, item_type = typing.get_args(schema)
+        for key, item in value.items():
+            problem = _check_shape(item, item_type, f"{path}.{key}")
+            if problem:
+                return problem
+        return None
+    ok = (isinstance(value, bool) if schema is bool else
+          isinstance(value, (int, float)) and not isinstance(value, bool) if schema is float else
+          isinstance(value, int) and not isinstance(value, bool) if schema is int else
+          isinstance(value, str) if schema is str else True)
+    if not ok:
+        return f"field {path}: must be {_TYPE_WORDS.get(schema, schema)}, not {value!r}"
+    return None
+
+
+def _distance(a: str, b: str) -> int:
+    """Edit distance, to suggest the field a misspelt one was meant to be."""
+    row = list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        prev, row[0] = row[0], i
+        for j, cb in enumerate(b, 1):
+            prev, row[j] = row[j], min(row[j] + 1, row[j - 1] + 1, prev + (ca != cb))
+    return row[-1]
+
+
+# ---------------------------------------------------------------- loading
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, check and return a scenario; any problem raises ScenarioError."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario {path}: no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"scenario {path}: is a folder, not a scenario file") from None
+    except OSError as e:
+        raise ScenarioError(f"scenario {path}: cannot be read ({e.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise ScenarioError(f"scenario {path}: line {line} is not UTF-8 text") from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or "is not valid YAML"
+        raise ScenarioError(f"scenario {path}:{where}: {problem}") from None
+    if raw is None:
+        raise ScenarioError(f"scenario {path}: the file is empty")
+    problem = _check_shape(raw, Scenario, "")
+    if problem:
+        raise ScenarioError(f"scenario {path}: {problem}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text)
+    except Exception as e:  # the structural check should have caught it; say it plainly
+        raise ScenarioError(f"scenario {path}: {str(e).splitlines()[0]}") from None
+    scenario.source = str(path)
+    check_scenario(scenario)
+    return scenario
+
+
+def _fail(scenario: Scenario, field_name: str, message: str) -> ScenarioError:
+    return ScenarioError(f"scenario {scenario.source}: field {field_name}: {message}")
+
+
+def check_scenario(s: Scenario) -> None:
+    """The checks of meaning; raises ScenarioError naming the field."""
+    for name, grid_config in (("teaching.grid", s.teaching.grid),
+                              ("collaboration.grid", s.collaboration.grid)):
+        try:
+            grid = grid_config.grid()
+        except GridError as e:
+            raise _fail(s, name, str(e)) from None
+        if grid.n > MAX_GRID_LOCATIONS:
+            raise _fail(s, name, f"a {grid} grid has {grid.n} locations, more than the "
+                                 f"{MAX_GRID_LOCATIONS} this tool plans for")
+        depth, width = s.workcell.grid_placement().extent(grid)
+        zone_x, zone_y = s.workcell.assembly_zone_size
+        if depth > zone_x + 1e-9 or width > zone_y + 1e-9:
+            raise _fail(s, name, f"a {grid} grid of {s.workcell.cell_size * 100:.0f} cm cells "
+                                 f"needs {depth:.2f} m x {width:.2f} m, larger than the "
+                                 f"{zone_x:.2f} m x {zone_y:.2f} m assembly zone")
+    if s.teaching.demonstrations < 1:
+        raise _fail(s, "teaching.demonstrations", "at least one demonstration is needed")
+    if s.teaching.grid.grid().n < 2:
+        raise _fail(s, "teaching.grid", "a demonstration needs at least two locations to "
+                                        "show an order")
+    first = s.collaboration.human_first_placements
+    if not 1 <= first < s.collaboration.grid.grid().n:
+        raise _fail(s, "collaboration.human_first_placements",
+                    f"must be at least 1 and below the {s.collaboration.grid.grid().n} "
+                    f"locations of the grid, not {first}")
+    collaborator = "collaboration.human" if s.collaboration.human else "teaching.human"
+    for name, human, grid in (
+            ("teaching.human", s.teaching.human, s.teaching.grid.grid()),
+            (collaborator, s.collaboration_human, s.collaboration.grid.grid())):
+        try:
+            human.style()
+            rules = human.attribute_rules()
+        except (StyleError, RuleError) as e:
+            raise _fail(s, name, str(e)) from None
+        if human.tool_hand not in ("left", "right"):
+            raise _fail(s, f"{name}.tool_hand", f"must be left or right, not {human.tool_hand!r}")
+        if not 0.0 <= human.error_rate <= 1.0:
+            raise _fail(s, f"{name}.error_rate", f"must be between 0 and 1, not {human.error_rate}")
+        _check_stock_fills(s, name, rules, grid)
+    _check_learning(s)
+    _check_sensor(s)
+    if s.simulation.time_step <= 0:
+        raise _fail(s, "simulation.time_step", f"must be positive, not {s.simulation.time_step}")
+
+
+def _check_stock_fills(s: Scenario, name: str, rules: AttributeRules, grid: AssemblyGrid) -> None:
+    """Every demonstration and the collaboration start on a full stock: each needs, per
+    location, a part kind that the rules allow, and enough of them."""
+    catalogue = s.workcell.catalogue()
+    used: dict = {}
+    for location in range(grid.n):
+        try:
+            allowed = [o for o in catalogue.parts if rules.allows(grid, location, o.kind)]
+        except RuleError as e:
+            raise _fail(s, f"{name}.rules", str(e)) from None
+        free = [o for o in allowed if used.get(o.id) is None]
+        if not free:
+            need = rules.required(grid, location)
+            what = ", ".join(f"{a} {v}" for a, v in need.items()) or "any"
+            raise _fail(s, f"{name}.rules",
+                        f"the stock cannot fill the {grid} task: location {grid.label(location)} "
+                        f"needs a part with {what} and "
+                        + ("none is left" if allowed else "the stock has no such part"))
+        used[free[0].id] = location
+    if len(catalogue.tools) < grid.n:
+        raise _fail(s, "workcell.fasteners_per_type",
+                    f"{len(catalogue.tools)} fasteners cannot fill the {grid.n} locations of {grid}")
+
+
+def _check_learning(s: Scenario) -> None:
+    le = s.learning
+    if not 0.0 <= le.p_he < 0.5:
+        raise _fail(s, "learning.p_he", f"must be at least 0 and below 0.5, not {le.p_he}")
+    if not 0.0 <= le.gamma < 1.0:
+        raise _fail(s, "learning.gamma", f"must be at least 0 and below 1, not {le.gamma}")
+    if le.irl_l2 <= 0:
+        raise _fail(s, "learning.irl_l2", f"must be positive, not {le.irl_l2}")
+    if le.irl_max_iterations < 1:
+        raise _fail(s, "learning.irl_max_iterations", "must be at least 1")
+
+
+def _check_sensor(s: Scenario) -> None:
+    se = s.sensor
+    if not 1.0 <= se.rate_hz <= 1000.0:
+        raise _fail(s, "sensor.rate_hz", f"must be between 1 and 1000 Hz, not {se.rate_hz}")
+    for name in ("dropout_rate", "misidentification_rate"):
+        value = getattr(se, name)
+        if not 0.0 <= value < 1.0:
+            raise _fail(s, f"sensor.{name}", f"must be at least 0 and below 1, not {value}")
+    if not 0.0 <= se.position_noise_m <= 0.1:
+        raise _fail(s, "sensor.position_noise_m", f"must be between 0 and 0.1 m, "
+                                                  f"not {se.position_noise_m}")

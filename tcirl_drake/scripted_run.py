@@ -1,0 +1,148 @@
+"""The whole TC-IRL loop with a scripted person and no physics.
+
+Teach (scripted demonstrations on the small grid) -> learn from the logs -> extend to the
+collaboration grid -> collaborate: the person makes the first placements in their own
+style, then at every step the robot predicts the next location (eq. 23), chooses a part,
+a fastener, arms and hands (Sec. IV-B), and the person places at the location *their*
+style says, taking what the robot offers when it fits there. "Correct" is judged against
+what the person actually wanted, as Table III does.
+
+This is the learning layer's reference run; the Drake simulation runs the same loop with
+simulated hands, sensing and arms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from tcirl_drake.learning.assistance import Assistance, NoAssistance
+from tcirl_drake.learning.demo_log import DemonstrationLog, write_demonstration_log
+from tcirl_drake.learning.model import (END, ExtendedTaskModel, LearningSettings, TaskModel,
+                                        extend_task_model, learn_task_model)
+from tcirl_drake.learning.scripted import (ScriptedPerson, corrupt_samples,
+                                           scripted_demonstrations)
+from tcirl_drake.task.grid import AssemblyGrid
+from tcirl_drake.task.objects import ObjectCatalogue
+from tcirl_drake.task.stock import Stock
+
+
+@dataclass
+class AssistStep:
+    placed_before: tuple[int, ...]
+    predicted: int
+    wanted: int | None                    # where the person actually placed next
+    outcome: Assistance | NoAssistance | None
+    part_correct: bool = False
+    tool_correct: bool = False
+    part_hand_correct: bool = False
+    tool_hand_correct: bool = False
+
+
+@dataclass
+class CollaborationRecord:
+    grid: AssemblyGrid
+    initial: tuple[int, ...]
+    steps: list[AssistStep] = field(default_factory=list)
+    final_placed: tuple[int, ...] = ()
+    stopped_reason: str | None = None
+
+    def counts(self) -> dict[str, tuple[int, int]]:
+        """Table III's "correct / total" for predictions, picks and handovers."""
+        served = [s for s in self.steps if s.wanted is not None]
+        assisted = [s for s in served if isinstance(s.outcome, Assistance)]
+        return {
+            "prediction": (sum(s.predicted == s.wanted for s in served), len(served)),
+            "pick": (sum(s.part_correct + s.tool_correct for s in assisted), 2 * len(served)),
+            "handover": (sum(s.part_hand_correct + s.tool_hand_correct for s in assisted),
+                         2 * len(served)),
+        }
+
+
+def collaborate(extended: ExtendedTaskModel, person: ScriptedPerson, stock: Stock,
+                arm_homes: Mapping[str, tuple], human_first: int = 2) -> CollaborationRecord:
+    grid = extended.grid
+    order = person.style.placement_order(grid)
+    placed = list(order[:human_first])
+    for location in placed:  # the person's own parts and fasteners for the first placements
+        _take_own(stock, person, grid, location)
+    record = CollaborationRecord(grid, tuple(placed))
+    while len(placed) < grid.n:
+        predicted = extended.predict(placed)
+        wanted = person.style.next_location(grid, placed)
+        outcome = extended.assist(predicted, stock, arm_homes) if predicted != END else None
+        step = AssistStep(tuple(placed), predicted, wanted, outcome)
+        record.steps.append(step)
+        if isinstance(outcome, Assistance):
+            part, tool = stock.item(outcome.part.object_id), stock.item(outcome.tool.object_id)
+            step.part_correct = person.rules.allows(grid, wanted, part.kind)
+            step.tool_correct = step.part_correct and person.fits(part.kind, tool.kind)
+            step.part_hand_correct = outcome.part.hand == person.part_hand
+            step.tool_hand_correct = outcome.tool.hand == person.tool_hand
+            if step.part_correct and step.tool_correct:
+                stock.take(part.id)
+                stock.take(tool.id)
+            else:
+                _take_own(stock, person, grid, wanted)
+        elif isinstance(outcome, NoAssistance):
+            record.stopped_reason = outcome.reason
+            break
+        else:
+            _take_own(stock, person, grid, wanted)
+        placed.append(wanted)
+    record.final_placed = tuple(placed)
+    return record
+
+
+def _take_own(stock: Stock, person: ScriptedPerson, grid: AssemblyGrid, location: int) -> None:
+    part = next((p for p in stock.parts() if person.rules.allows(grid, location, p.kind)), None)
+    if part is None:
+        return
+    stock.take(part.id)
+    tool = next((t for t in stock.tools() if person.fits(part.kind, t.kind)), None)
+    if tool is not None:
+        stock.take(tool.id)
+
+
+@dataclass
+class ScriptedRun:
+    logs: list[DemonstrationLog]
+    log_paths: list[Path]
+    model: TaskModel
+    extended: ExtendedTaskModel
+    record: CollaborationRecord
+
+
+@dataclass(frozen=True)
+class TrackerFaults:
+    """What a faulty hand tracker does to a scripted log (see ``corrupt_samples``)."""
+
+    rate_hz: float = 100.0
+    dropout: float = 0.0
+    misidentification: float = 0.0
+
+
+def run_scripted(person: ScriptedPerson, demo_grid: AssemblyGrid, collab_grid: AssemblyGrid,
+                 catalogue: ObjectCatalogue, stock: Stock, arm_homes: Mapping[str, tuple],
+                 demonstrations: int = 3, settings: LearningSettings | None = None,
+                 human_first: int = 2, output_dir: Path | None = None,
+                 tracker: TrackerFaults = TrackerFaults(), seed: int = 0,
+                 collaborator: ScriptedPerson | None = None) -> ScriptedRun:
+    """The whole loop; ``seed`` drives the person's mistakes and the tracker's faults."""
+    rng = np.random.default_rng(seed)
+    logs = scripted_demonstrations(person, demo_grid, catalogue, demonstrations,
+                                   tracker.rate_hz, rng)
+    if tracker.dropout or tracker.misidentification:
+        logs = [corrupt_samples(log, rng, tracker.dropout, tracker.misidentification)
+                for log in logs]
+    paths = []
+    if output_dir is not None:
+        paths = [write_demonstration_log(log, Path(output_dir) / f"demonstration_{k + 1}.jsonl")
+                 for k, log in enumerate(logs)]
+    model = learn_task_model(logs, settings, catalogue.part_kinds)
+    extended = extend_task_model(model, collab_grid)
+    record = collaborate(extended, collaborator or person, stock, arm_homes, human_first)
+    return ScriptedRun(logs, paths, model, extended, record)

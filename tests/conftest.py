@@ -1,0 +1,23 @@
+import pytest
+
+from tcirl_drake.learning.scripted import ScriptedPerson, scripted_demonstrations
+from tcirl_drake.task import AssemblyGrid, WorkingStyle, paper_catalogue
+from tcirl_drake.task.rules import paper_rules
+
+
+@pytest.fixture(scope="session")
+def catalogue():
+    return paper_catalogue()
+
+
+@pytest.fixture(scope="session")
+def paper_person():
+    """Sec. V-B: red upper half, blue lower half, parts right hand, tools left hand, row by
+    row, right to left, near to far."""
+    return ScriptedPerson(WorkingStyle("rows", "near_to_far", "right_to_left"), paper_rules(),
+                          tool_hand="left")
+
+
+@pytest.fixture(scope="session")
+def paper_logs(paper_person, catalogue):
+    return scripted_demonstrations(paper_person, AssemblyGrid(2, 2), catalogue, rounds=3)
