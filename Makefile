@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 SCENARIO ?= scenarios/paper_4x3.yaml
 
-.PHONY: run test benchmark clean
+.PHONY: run test show benchmark clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,7 +17,11 @@ run: $(VENV)/.installed
 	$(BIN)/tcirl-drake run $(SCENARIO)
 
 test: $(VENV)/.installed
+	bash scripts/ensure_chromium.sh
 	$(BIN)/python -m pytest -q
+
+show: $(VENV)/.installed
+	$(BIN)/tcirl-drake show $(SCENARIO)
 
 benchmark: $(VENV)/.installed
 	$(BIN)/python benchmarks/table2.py

@@ -138,6 +138,46 @@ def _cmd_learn(args) -> int:
     return 0
 
 
+def _cmd_show(args) -> int:
+    from pydrake.geometry import Meshcat, MeshcatParams
+    from pydrake.systems.analysis import Simulator
+
+    from tcirl_drake.station import build_station, frame_workcell
+
+    scenario = load_scenario(args.scenario)
+    # Bind to localhost only (Drake's default listens on every interface).
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=args.port))
+    station = build_station(scenario, meshcat=meshcat)
+    frame_workcell(meshcat)
+    simulator = Simulator(station.diagram)
+    if args.html:
+        meshcat.StartRecording()
+        simulator.AdvanceTo(args.seconds)
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        Path(args.html).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.html).write_text(meshcat.StaticHtml())
+        print(f"wrote {args.html} ({args.seconds:g} s of the workcell at rest)")
+        if args.screenshot:
+            from tcirl_drake.browser import browser_available, meshcat_page, screenshot
+            why_not = browser_available()
+            if why_not:
+                raise CliError(f"--screenshot needs a headless browser: {why_not}")
+            with meshcat_page(args.html) as page:
+                page.wait_for_timeout(1500)
+                screenshot(page, args.screenshot)
+            print(f"wrote {args.screenshot}")
+        return 0
+    simulator.AdvanceTo(0.0)
+    print(f"Meshcat: {meshcat.web_url()}  (the {station.grid} workcell of {scenario.source}; "
+          f"Ctrl-C to stop)")
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tcirl-drake", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -153,6 +193,15 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--p-he", type=float, default=0.2, help="demonstration error probability")
     learn.add_argument("--gamma", type=float, default=0.9, help="discount of eqs. 22-23")
     learn.set_defaults(func=_cmd_learn)
+    show = sub.add_parser("show", help="serve the scenario's workcell in Meshcat")
+    show.add_argument("scenario", help="scenario YAML file")
+    show.add_argument("--html", help="write a self-contained static page instead of serving")
+    show.add_argument("--screenshot", metavar="PNG",
+                      help="with --html: also render the page in headless Chromium to this PNG")
+    show.add_argument("--port", type=int, default=None, help="port (default: a free one)")
+    show.add_argument("--seconds", type=float, default=0.5,
+                      help="simulated seconds to record with --html")
+    show.set_defaults(func=_cmd_show)
     return parser
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import yaml
 
+from tcirl_drake.models import resolve_model_url
 from tcirl_drake.task.grid import AssemblyGrid, GridError
 from tcirl_drake.task.layout import GridPlacement, StackPlacement
 from tcirl_drake.task.objects import ObjectCatalogue, paper_catalogue
@@ -113,6 +114,7 @@ class WorkcellConfig:
     fasteners_per_type: int = 5
     arm_home_left: list[float] = field(default_factory=lambda: [-0.05, 0.20, 0.20])
     arm_home_right: list[float] = field(default_factory=lambda: [-0.05, -0.20, 0.20])
+    robot_model: str = "package://tcirl_drake_models/yumi/yumi.urdf"
 
     def grid_placement(self) -> GridPlacement:
         return GridPlacement(tuple(self.grid_centre), self.cell_size)
@@ -310,6 +312,10 @@ def check_scenario(s: Scenario) -> None:
         _check_stock_fills(s, name, rules, grid)
     _check_learning(s)
     _check_sensor(s)
+    try:
+        resolve_model_url(s.workcell.robot_model, Path(s.source).parent)
+    except FileNotFoundError as e:
+        raise _fail(s, "workcell.robot_model", str(e)) from None
     if s.simulation.time_step <= 0:
         raise _fail(s, "simulation.time_step", f"must be positive, not {s.simulation.time_step}")
 

@@ -45,6 +45,10 @@ def _scenario(tmp_path, text, name="s.yaml"):
     ("teaching: [1, 2]\n", r"field teaching: must be a mapping"),
     ("key: [unclosed\n", r"s.yaml: line 2: "),
     ("", r"the file is empty"),
+    ("workcell: {robot_model: models/none.urdf}\n",
+     r"field workcell.robot_model: no model file at models/none.urdf"),
+    ("workcell: {robot_model: 'package://drake_models/iiwa.urdf'}\n",
+     r"field workcell.robot_model: package://drake_models/iiwa.urdf names a package other"),
 ])
 def test_scenario_errors_name_file_and_field(tmp_path, text, message):
     with pytest.raises(ScenarioError, match=message):

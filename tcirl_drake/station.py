@@ -1,0 +1,197 @@
+"""The workcell as one Drake diagram (layer 4): a scenario becomes MultibodyPlant +
+SceneGraph with the YuMi, the desk, the stack of parts and fasteners, the human's hands
+and (optionally) Meshcat.
+
+Models are placed with Drake model directives; every object is a free body resting on
+the desk at its stack pose. The YuMi's and the hands' joints are held by the plant's own
+PD controllers (SAP), whose desired states come from the diagram's inputs, so the
+physics runs in C++ at every step and Python systems only set targets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.schema import Rotation, Transform
+from pydrake.geometry import (Box, MeshcatVisualizer, MeshcatVisualizerParams, Role,
+                              SceneGraph)
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import (AddModel, AddWeld, ModelDirective, ModelDirectives,
+                                       Parser, ProcessModelDirectives)
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import PdControllerGains
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from tcirl_drake.models import PACKAGE_NAME, YUMI_URL, add_model_package, model_file_url
+from tcirl_drake.scenario import Scenario
+from tcirl_drake.task.grid import AssemblyGrid
+from tcirl_drake.task.objects import ObjectInfo, PartKind
+from tcirl_drake.task.stock import Stock
+
+WORKSPACE = f"package://{PACKAGE_NAME}/workspace"
+# yumi_body sits 0.1 m above the desk (the body's underside at z = -0.1, facts §1), facing
+# +x; the human's torso frame is on the far side of the desk.
+YUMI_POSE = RigidTransform([-0.30, 0.0, 0.10])
+HUMAN_POSE = RigidTransform([0.85, 0.0, 0.0])
+ARM_JOINTS = [1, 2, 7, 3, 4, 5, 6]          # physical order, ABB numbers (facts §1)
+# ABB synchronisation pose in physical order (facts §6), degrees.
+SYNC_POSE_DEG = {"r": [0, -130, -135, 30, 0, 40, 0], "l": [0, -130, 135, 30, 0, 40, 0]}
+FINGER_OPEN = 0.02
+HAND_HOME = {"x": -0.25, "y": 0.0, "z": -0.10}   # hand slides, from the shoulder points
+ARM_GAINS = PdControllerGains(p=300.0, d=30.0)
+WRIST_GAINS = PdControllerGains(p=60.0, d=6.0)
+FINGER_GAINS = PdControllerGains(p=400.0, d=10.0)
+HAND_GAINS = PdControllerGains(p=800.0, d=80.0)
+
+
+def object_model_file(info: ObjectInfo) -> str:
+    if isinstance(info.kind, PartKind):
+        return f"{WORKSPACE}/part_{info.kind.get('colour')}_{info.kind.get('shape')}.sdf"
+    return f"{WORKSPACE}/fastener_{info.kind.type}.sdf"
+
+
+def object_body_name(info: ObjectInfo) -> str:
+    if isinstance(info.kind, PartKind):
+        return f"part_{info.kind.get('colour')}_{info.kind.get('shape')}"
+    return f"fastener_{info.kind.type}"
+
+
+def directives(stock: Stock, robot_url: str = YUMI_URL) -> ModelDirectives:
+    """Model directives of the whole workcell."""
+    def weld(parent: str, child: str, pose: RigidTransform) -> ModelDirective:
+        return ModelDirective(add_weld=AddWeld(
+            parent=parent, child=child,
+            X_PC=Transform(translation=pose.translation(),
+                           rotation=Rotation.Rpy(deg=np.degrees(pose.rotation().ToRollPitchYaw().vector())))))
+    items = [ModelDirective(add_model=AddModel(name="desk", file=f"{WORKSPACE}/desk.sdf")),
+             weld("world", "desk::desk", RigidTransform()),
+             ModelDirective(add_model=AddModel(name="yumi", file=robot_url)),
+             weld("world", "yumi::yumi_body", YUMI_POSE),
+             ModelDirective(add_model=AddModel(name="human", file=f"{WORKSPACE}/human.sdf")),
+             weld("world", "human::torso", HUMAN_POSE)]
+    for item in stock:
+        x, y, z = item.position
+        pose = Transform(translation=[x, y, z + resting_height(item.info)])
+        items.append(ModelDirective(add_model=AddModel(
+            name=item.id, file=object_model_file(item.info),
+            default_free_body_pose={object_body_name(item.info): pose})))
+    return ModelDirectives(directives=items)
+
+
+def resting_height(info: ObjectInfo) -> float:
+    """Height of an object's origin above the surface it stands on (its feet reach 1 mm
+    below its base, see models/workspace/make_workspace.py)."""
+    return (0.02 if info.is_part else 0.03) / 2 + 0.001
+
+
+@dataclass
+class Station:
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    meshcat: object | None
+    stock: Stock
+    grid: AssemblyGrid
+    object_bodies: dict[str, object] = field(default_factory=dict)
+
+    def yumi(self):
+        return self.plant.GetModelInstanceByName("yumi")
+
+    def human(self):
+        return self.plant.GetModelInstanceByName("human")
+
+
+def _register_grid_cells(plant: MultibodyPlant, scenario: Scenario, grid: AssemblyGrid) -> None:
+    placement = scenario.workcell.grid_placement()
+    size = 0.9 * placement.cell_size
+    for location in range(grid.n):
+        x, y, z = placement.cell_centre(grid, location)
+        plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([x, y, z + 0.0005]),
+                                     Box(size, size, 0.001), f"grid_cell_{location}",
+                                     np.array([0.92, 0.92, 0.85, 1.0]))
+
+
+def _set_gains(plant: MultibodyPlant) -> None:
+    for index in plant.GetJointActuatorIndices():
+        actuator = plant.get_joint_actuator(index)
+        name = actuator.joint().name()
+        if name.startswith("gripper_"):
+            gains = FINGER_GAINS
+        elif name.startswith("yumi_joint_"):
+            gains = WRIST_GAINS if name.split("_")[2] in ("4", "5", "6") else ARM_GAINS
+        else:
+            gains = HAND_GAINS
+        actuator.set_controller_gains(gains)
+
+
+def _set_default_poses(plant: MultibodyPlant) -> None:
+    for side, degrees in SYNC_POSE_DEG.items():
+        for number, angle in zip(ARM_JOINTS, degrees):
+            plant.GetJointByName(f"yumi_joint_{number}_{side}").set_default_angle(math.radians(angle))
+        for finger in ("joint", "joint_m"):
+            plant.GetJointByName(f"gripper_{side}_{finger}").set_default_translation(FINGER_OPEN)
+    for side in ("left", "right"):
+        for axis, value in HAND_HOME.items():
+            plant.GetJointByName(f"{side}_hand_{axis}").set_default_translation(value)
+
+
+def default_desired_state(plant: MultibodyPlant, model) -> np.ndarray:
+    """The desired state [q; v] of a model instance's PD-controlled actuators (in actuator
+    order) that holds it at its default positions."""
+    context = plant.CreateDefaultContext()
+    q = plant.GetPositions(context)
+    joints = [plant.get_joint_actuator(i).joint() for i in plant.GetJointActuatorIndices(model)]
+    positions = [q[joint.position_start()] for joint in joints]
+    return np.concatenate([positions, np.zeros(len(positions))])
+
+
+def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = None,
+                  hold_still: bool = True) -> Station:
+    """The workcell of ``scenario`` (its collaboration grid unless ``grid`` is given).
+
+    With ``hold_still`` the robot's and hands' PD targets are constant (their default
+    poses); the systems layer connects its controllers instead."""
+    grid = grid or scenario.collaboration.grid.grid()
+    builder = DiagramBuilder()
+    config = MultibodyPlantConfig(
+        time_step=scenario.simulation.time_step,
+        discrete_contact_approximation=scenario.simulation.discrete_contact_approximation,
+        contact_model="point")
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    parser = Parser(plant)
+    add_model_package(parser)
+    workcell = scenario.workcell
+    catalogue = workcell.catalogue()
+    stock = workcell.stack_placement().stock(catalogue)
+    robot_url = model_file_url(workcell.robot_model, Path(scenario.source).parent)
+    ProcessModelDirectives(directives(stock, robot_url), plant, parser)
+    _register_grid_cells(plant, scenario, grid)
+    _set_gains(plant)
+    _set_default_poses(plant)
+    plant.Finalize()
+    if hold_still:
+        for model in (plant.GetModelInstanceByName("yumi"), plant.GetModelInstanceByName("human")):
+            source = builder.AddSystem(ConstantVectorSource(default_desired_state(plant, model)))
+            builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(model))
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                       MeshcatVisualizerParams(role=Role.kIllustration))
+    diagram = builder.Build()
+    diagram.set_name("tcirl_station")
+    bodies = {item.id: plant.GetBodyByName(object_body_name(item.info),
+                                           plant.GetModelInstanceByName(item.id))
+              for item in stock}
+    return Station(diagram, plant, scene_graph, meshcat, stock, grid, bodies)
+
+
+def frame_workcell(meshcat) -> None:
+    """A view of the whole workcell from the side (robot left, person right), without
+    Meshcat's floor grid and axes."""
+    meshcat.SetProperty("/Grid", "visible", False)
+    meshcat.SetProperty("/Axes", "visible", False)
+    meshcat.SetCameraPose(camera_in_world=np.array([0.35, -1.45, 0.95]),
+                          target_in_world=np.array([0.15, 0.0, 0.10]))
