@@ -178,6 +178,27 @@ def _cmd_show(args) -> int:
         return 0
 
 
+def _cmd_diagram(args) -> int:
+    import shutil
+    import subprocess
+
+    from tcirl_drake.station import build_station, station_graphviz
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(station_graphviz(build_station(scenario)))
+    print(f"wrote {out}")
+    dot = shutil.which("dot")
+    if dot:
+        svg = out.with_suffix(".svg")
+        subprocess.run([dot, "-Tsvg", str(out), "-o", str(svg)], check=True)
+        print(f"wrote {svg}")
+    else:
+        print("(install graphviz for an SVG rendering: apt-get install graphviz)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tcirl-drake", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -202,6 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--seconds", type=float, default=0.5,
                       help="simulated seconds to record with --html")
     show.set_defaults(func=_cmd_show)
+    diagram = sub.add_parser("diagram", help="write the station diagram as Graphviz")
+    diagram.add_argument("scenario", help="scenario YAML file")
+    diagram.add_argument("--out", default="diagrams/station.dot", help="the .dot file to write")
+    diagram.set_defaults(func=_cmd_diagram)
     return parser
 
 

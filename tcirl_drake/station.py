@@ -195,3 +195,21 @@ def frame_workcell(meshcat) -> None:
     meshcat.SetProperty("/Axes", "visible", False)
     meshcat.SetCameraPose(camera_in_world=np.array([0.35, -1.45, 0.95]),
                           target_in_world=np.array([0.15, 0.0, 0.10]))
+
+
+def station_graphviz(station: Station) -> str:
+    """The station diagram in Graphviz, with Drake's system ids renumbered in order of
+    appearance and the edges sorted, so the text is the same in every process."""
+    import re
+
+    numbers: dict[str, str] = {}
+
+    def renumber(match: re.Match) -> str:
+        return match.group(1) + numbers.setdefault(match.group(2), str(len(numbers)))
+
+    text = station.diagram.GetGraphvizString(max_depth=1)
+    lines = re.sub(r"\b(_|cluster|s)(\d+)", renumber, text).splitlines()
+    edges = [k for k, line in enumerate(lines) if " -> " in line]
+    for k, line in zip(edges, sorted(lines[k] for k in edges)):
+        lines[k] = line
+    return "\n".join(lines) + "\n\n"

@@ -148,3 +148,15 @@ def test_show_writes_a_static_page(tmp_path):
                  "--seconds", "0.1"]) == 0
     text = page.read_text()
     assert len(text) > 1_000_000 and "meshcat" in text.lower()  # the scene is checked in a browser
+
+
+def test_committed_diagram_is_up_to_date(station):
+    from tcirl_drake.station import station_graphviz
+    committed = (ROOT / "diagrams" / "station.dot").read_text()
+    assert committed == station_graphviz(station), \
+        "run: tcirl-drake diagram scenarios/paper_4x3.yaml"
+
+
+def test_no_lcm_in_the_station(station):
+    names = [type(system).__name__ for system in station.diagram.GetSystems()]
+    assert not any("Lcm" in name for name in names), names
