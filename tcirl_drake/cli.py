@@ -149,7 +149,7 @@ def _cmd_show(args) -> int:
     meshcat = Meshcat(MeshcatParams(host="localhost", port=args.port))
     station = build_station(scenario, meshcat=meshcat)
     frame_workcell(meshcat)
-    simulator = Simulator(station.diagram)
+    simulator = Simulator(station.diagram, station.create_context())
     if args.html:
         meshcat.StartRecording()
         simulator.AdvanceTo(args.seconds)

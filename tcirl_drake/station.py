@@ -18,7 +18,7 @@ import numpy as np
 from pydrake.common.schema import Rotation, Transform
 from pydrake.geometry import (Box, MeshcatVisualizer, MeshcatVisualizerParams, Role,
                               SceneGraph)
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import (AddModel, AddWeld, ModelDirective, ModelDirectives,
                                        Parser, ProcessModelDirectives)
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
@@ -36,14 +36,16 @@ WORKSPACE = f"package://{PACKAGE_NAME}/workspace"
 # yumi_body sits 0.1 m above the desk (the body's underside at z = -0.1, facts §1), facing
 # +x; the human's torso frame is on the far side of the desk.
 YUMI_POSE = RigidTransform([-0.30, 0.0, 0.10])
-HUMAN_POSE = RigidTransform([0.85, 0.0, 0.0])
+HUMAN_POSE = RigidTransform([0.70, 0.0, 0.0])
 ARM_JOINTS = [1, 2, 7, 3, 4, 5, 6]          # physical order, ABB numbers (facts §1)
 # ABB synchronisation pose in physical order (facts §6), degrees.
 SYNC_POSE_DEG = {"r": [0, -130, -135, 30, 0, 40, 0], "l": [0, -130, 135, 30, 0, 40, 0]}
 FINGER_OPEN = 0.02
 HAND_HOME = {"x": -0.25, "y": 0.0, "z": -0.10}   # hand slides, from the shoulder points
-ARM_GAINS = PdControllerGains(p=300.0, d=30.0)
-WRIST_GAINS = PdControllerGains(p=60.0, d=6.0)
+# Stiff, because SAP's joint PD is implicit: at p = 3000 the arm holds the sync pose to
+# 2 mrad against gravity (TCP within 1 mm), with no Python gravity compensation.
+ARM_GAINS = PdControllerGains(p=5000.0, d=250.0)
+WRIST_GAINS = PdControllerGains(p=1000.0, d=50.0)
 FINGER_GAINS = PdControllerGains(p=400.0, d=10.0)
 HAND_GAINS = PdControllerGains(p=800.0, d=80.0)
 
@@ -82,6 +84,29 @@ def directives(stock: Stock, robot_url: str = YUMI_URL) -> ModelDirectives:
     return ModelDirectives(directives=items)
 
 
+GRASPERS = ("robot_left", "robot_right", "human_left", "human_right")
+TCP_OFFSET = 0.1142                   # along gripper_*_base z (facts §4)
+GRASP_TCP_HEIGHT = 0.035              # TCP above the desk when grasping: fingertips 13 mm up
+HAND_HALF_THICKNESS = 0.015
+
+
+def grasp_offset(grasper: str, info: ObjectInfo) -> RigidTransform:
+    """X_GO: where a grasped object sits in the grasper's body frame. The gripper holds it
+    centred between the fingers with the TCP z axis pointing down into it; a hand holds it
+    upright just below the palm."""
+    centre = resting_height(info) - 0.001          # object centre above its base
+    if grasper.startswith("robot"):
+        return RigidTransform(RotationMatrix.MakeXRotation(math.pi),
+                              [0.0, 0.0, TCP_OFFSET + GRASP_TCP_HEIGHT - centre])
+    top = 2 * centre
+    return RigidTransform([0.0, 0.0, -HAND_HALF_THICKNESS - top / 2])
+
+
+def grasper_body_name(grasper: str) -> str:
+    return {"robot_left": "gripper_l_base", "robot_right": "gripper_r_base",
+            "human_left": "left_hand", "human_right": "right_hand"}[grasper]
+
+
 def resting_height(info: ObjectInfo) -> float:
     """Height of an object's origin above the surface it stands on (its feet reach 1 mm
     below its base, see models/workspace/make_workspace.py)."""
@@ -97,6 +122,29 @@ class Station:
     stock: Stock
     grid: AssemblyGrid
     object_bodies: dict[str, object] = field(default_factory=dict)
+    grasp_constraints: dict[tuple[str, str], object] = field(default_factory=dict)
+
+    def initialize(self, root_context) -> None:
+        """Put a new diagram context in the starting state: nothing is held."""
+        context = self.plant.GetMyMutableContextFromRoot(root_context)
+        for constraint in self.grasp_constraints.values():
+            self.plant.SetConstraintActiveStatus(context, constraint, False)
+
+    def create_context(self):
+        context = self.diagram.CreateDefaultContext()
+        self.initialize(context)
+        return context
+
+    def set_held(self, root_context, grasper: str, object_id: str, held: bool) -> None:
+        """Switch the weld between a grasper and an object (from the loop that advances
+        the simulator: the status lives in the plant's context)."""
+        context = self.plant.GetMyMutableContextFromRoot(root_context)
+        self.plant.SetConstraintActiveStatus(context, self.grasp_constraints[grasper, object_id], held)
+
+    def held_by(self, root_context, grasper: str) -> list[str]:
+        context = self.plant.GetMyContextFromRoot(root_context)
+        return [object_id for (g, object_id), c in self.grasp_constraints.items()
+                if g == grasper and self.plant.GetConstraintActiveStatus(context, c)]
 
     def yumi(self):
         return self.plant.GetModelInstanceByName("yumi")
@@ -113,6 +161,19 @@ def _register_grid_cells(plant: MultibodyPlant, scenario: Scenario, grid: Assemb
         plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([x, y, z + 0.0005]),
                                      Box(size, size, 0.001), f"grid_cell_{location}",
                                      np.array([0.92, 0.92, 0.85, 1.0]))
+
+
+def _add_grasp_constraints(plant: MultibodyPlant, stock: Stock) -> dict:
+    """One weld constraint (SAP) per grasper and object; the station starts them off."""
+    constraints = {}
+    for grasper in GRASPERS:
+        body = plant.GetBodyByName(grasper_body_name(grasper))
+        for item in stock:
+            target = plant.GetBodyByName(object_body_name(item.info),
+                                         plant.GetModelInstanceByName(item.id))
+            constraints[grasper, item.id] = plant.AddWeldConstraint(
+                body, grasp_offset(grasper, item.info), target, RigidTransform())
+    return constraints
 
 
 def _set_gains(plant: MultibodyPlant) -> None:
@@ -170,6 +231,7 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
     robot_url = model_file_url(workcell.robot_model, Path(scenario.source).parent)
     ProcessModelDirectives(directives(stock, robot_url), plant, parser)
     _register_grid_cells(plant, scenario, grid)
+    constraints = _add_grasp_constraints(plant, stock)
     _set_gains(plant)
     _set_default_poses(plant)
     plant.Finalize()
@@ -185,7 +247,7 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
     bodies = {item.id: plant.GetBodyByName(object_body_name(item.info),
                                            plant.GetModelInstanceByName(item.id))
               for item in stock}
-    return Station(diagram, plant, scene_graph, meshcat, stock, grid, bodies)
+    return Station(diagram, plant, scene_graph, meshcat, stock, grid, bodies, constraints)
 
 
 def frame_workcell(meshcat) -> None:

@@ -127,7 +127,7 @@ def test_nothing_collides_in_the_default_state(station):
 
 
 def test_every_stack_object_rests_at_its_pose_after_one_second(station):
-    simulator = Simulator(station.diagram)
+    simulator = Simulator(station.diagram, station.create_context())
     plant = station.plant
     context = plant.GetMyContextFromRoot(simulator.get_mutable_context())
     start = {k: plant.EvalBodyPoseInWorld(context, b).translation().copy()

@@ -125,7 +125,7 @@ def _human_sdf() -> str:
             text += "    </link>\n"
             text += (f'    <joint name="{side}_hand_{axis_name}" type="prismatic">'
                      f"<parent>{parent}</parent><child>{link}</child>"
-                     f"<axis><xyz>{axis}</xyz><limit><lower>-0.8</lower><upper>0.8</upper>"
+                     f"<axis><xyz>{axis}</xyz><limit><lower>-1.0</lower><upper>0.5</upper>"
                      f"<effort>60</effort><velocity>1.5</velocity></limit>"
                      f"<dynamics><damping>2.0</damping></dynamics></axis></joint>\n")
             parent = link

@@ -1,0 +1,117 @@
+"""AssemblyStateEstimator: the paper's Kinect check of which location holds which part.
+
+Input ``body_poses``. At ``rate_hz`` it looks for parts lying in a grid cell: inside the
+cell (with a margin), resting on the desk, and still. A part counts as placed only after
+it has stayed so for ``debounce_s``, so a part carried over a cell does not count. The
+fastener found resting on a placed part is its tool.
+
+Outputs ``task_state`` (abstract TaskState: the placed locations in order, which part and
+fastener each has, and the MDP state (mask, last location)); ``placements`` lists the
+placement events of the demonstration log.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from tcirl_drake.learning.demo_log import Placement
+from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.task.grid import AssemblyGrid
+from tcirl_drake.task.layout import GridPlacement
+
+
+@dataclass(frozen=True)
+class TaskState:
+    placed: tuple[int, ...] = ()                       # locations in the order filled
+    parts: tuple[tuple[int, str], ...] = ()            # (location, part id)
+    tools: tuple[tuple[int, str | None], ...] = ()     # (location, fastener id or None)
+
+    @property
+    def mask(self) -> int:
+        return sum(1 << location for location in self.placed)
+
+    @property
+    def last(self) -> int | None:
+        return self.placed[-1] if self.placed else None
+
+
+@dataclass
+class _Candidate:
+    location: int
+    since: float
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class AssemblyStateEstimator(LeafSystem):
+    def __init__(self, scene: SceneIndex, grid: AssemblyGrid, placement: GridPlacement,
+                 resting_heights: dict[str, float], rate_hz: float = 20.0,
+                 debounce_s: float = 0.3, still_m: float = 0.002, height_tolerance: float = 0.006):
+        super().__init__()
+        self._scene, self._grid, self._placement = scene, grid, placement
+        self._rest = resting_heights
+        self._debounce, self._still, self._height_tol = debounce_s, still_m, height_tolerance
+        self._centres = np.array([placement.cell_centre(grid, k) for k in range(grid.n)])
+        self._half = 0.5 * placement.cell_size - 0.005
+        self._parts = sorted(k for k, o in scene.objects.items() if o.is_part)
+        self._tools = sorted(k for k, o in scene.objects.items() if o.is_tool)
+        self._poses = self.DeclareAbstractInputPort("body_poses",
+                                                    AbstractValue.Make([RigidTransform()]))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(TaskState()))
+        self._candidates = self.DeclareAbstractState(AbstractValue.Make({}))
+        self._events = self.DeclareAbstractState(AbstractValue.Make(()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._update)
+        self.DeclareAbstractOutputPort("task_state", lambda: AbstractValue.Make(TaskState()),
+                                       lambda c, o: o.set_value(c.get_abstract_state(self._state).get_value()))
+        self.DeclareAbstractOutputPort("placements", lambda: AbstractValue.Make(()),
+                                       lambda c, o: o.set_value(c.get_abstract_state(self._events).get_value()))
+
+    def cell_of(self, position: np.ndarray) -> int | None:
+        d = np.abs(self._centres[:, :2] - position[:2])
+        inside = np.flatnonzero((d[:, 0] < self._half) & (d[:, 1] < self._half))
+        return int(inside[0]) if len(inside) else None
+
+    def _update(self, context, state):
+        t = context.get_time()
+        poses = self._poses.Eval(context)
+        task: TaskState = context.get_abstract_state(self._state).get_value()
+        candidates: dict = dict(context.get_abstract_state(self._candidates).get_value())
+        events = tuple(context.get_abstract_state(self._events).get_value())
+        placed_parts = {part for _, part in task.parts}
+        occupied = set(task.placed)
+        for part in self._parts:
+            if part in placed_parts:
+                continue
+            p = poses[self._scene.object_bodies[part]].translation()
+            location = self.cell_of(p)
+            resting = abs(p[2] - self._rest[part]) < self._height_tol
+            if location is None or not resting or location in occupied:
+                candidates.pop(part, None)
+                continue
+            previous = candidates.get(part)
+            if previous is None or previous.location != location or \
+                    np.linalg.norm(p - previous.position) > self._still:
+                candidates[part] = _Candidate(location, t, p.copy())
+                continue
+            if t - previous.since >= self._debounce:
+                tool = self._tool_on(poses, location, part)
+                task = TaskState(task.placed + (location,), task.parts + ((location, part),),
+                                 task.tools + ((location, tool),))
+                events = events + (Placement(round(previous.since, 6), location, part, tool),)
+                occupied.add(location)
+                candidates.pop(part)
+        state.get_mutable_abstract_state(self._state).set_value(task)
+        state.get_mutable_abstract_state(self._candidates).set_value(candidates)
+        state.get_mutable_abstract_state(self._events).set_value(events)
+
+    def _tool_on(self, poses, location: int, part: str) -> str | None:
+        """A fastener lying within the part's cell and above the desk (on the part)."""
+        for tool in self._tools:
+            p = poses[self._scene.object_bodies[tool]].translation()
+            if self.cell_of(p) == location and p[2] > self._rest[tool] + 0.01:
+                return tool
+        return None

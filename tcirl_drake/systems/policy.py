@@ -1,0 +1,73 @@
+"""TcirlPolicy: the learned, extended model as a system.
+
+Inputs ``task_state`` (from the AssemblyStateEstimator) and ``body_poses`` (which objects
+still lie on their stack slots, i.e. the stock). Output ``command`` (abstract
+PolicyCommand): for the observed state, the predicted next location (eq. 23) and the
+assistance for it (Sec. IV-B: part and its arm, fastener and its arm, the hand for each),
+or why there is none. It is recomputed whenever the observed state or the stock changes,
+so it follows a person who did something else than predicted. Until the person has made
+their first placements the command is to wait.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from tcirl_drake.learning.assistance import Assistance, NoAssistance
+from tcirl_drake.learning.model import END, ExtendedTaskModel
+from tcirl_drake.systems.assembly_state import TaskState
+from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.task.stock import Stock, StockItem
+
+ON_SLOT_M = 0.015   # an object this close to its stack slot is still in stock
+
+
+@dataclass(frozen=True)
+class PolicyCommand:
+    placed: tuple[int, ...]
+    prediction: int | None                         # None: wait; END (-1): the task is done
+    outcome: Assistance | NoAssistance | None = None
+
+
+class TcirlPolicy(LeafSystem):
+    def __init__(self, model: ExtendedTaskModel, scene: SceneIndex,
+                 arm_homes: Mapping[str, tuple], human_first: int = 2):
+        super().__init__()
+        self._model, self._scene, self._homes, self._first = model, scene, dict(arm_homes), human_first
+        self._memo: dict = {}
+        self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
+        self._poses = self.DeclareAbstractInputPort("body_poses",
+                                                    AbstractValue.Make([RigidTransform()]))
+        self.DeclareAbstractOutputPort("command", lambda: AbstractValue.Make(PolicyCommand((), None)),
+                                       self._calc)
+
+    def stock(self, poses) -> Stock:
+        items = []
+        for object_id, body in self._scene.object_bodies.items():
+            slot = np.array(self._scene.slots[object_id])
+            p = poses[body].translation()
+            if np.linalg.norm(p[:2] - slot[:2]) < ON_SLOT_M:
+                items.append(StockItem(self._scene.objects[object_id], tuple(slot)))
+        return Stock(items)
+
+    def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
+        key = (task.placed, tuple(item.id for item in stock))
+        if key not in self._memo:
+            if len(task.placed) < self._first:
+                command = PolicyCommand(task.placed, None)
+            else:
+                prediction = self._model.predict(list(task.placed))
+                outcome = None if prediction == END else \
+                    self._model.assist(prediction, stock, self._homes)
+                command = PolicyCommand(task.placed, prediction, outcome)
+            self._memo[key] = command
+        return self._memo[key]
+
+    def _calc(self, context, output):
+        output.set_value(self.command_for(self._task.Eval(context), self.stock(self._poses.Eval(context))))

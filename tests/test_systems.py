@@ -1,0 +1,163 @@
+"""Unit tests of the LeafSystems with fixed input ports (no station)."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+
+from tcirl_drake.learning.model import END, extend_task_model, learn_task_model
+from tcirl_drake.systems.assembly_state import AssemblyStateEstimator, TaskState
+from tcirl_drake.systems.hand_tracking import HandTrackingSensor
+from tcirl_drake.systems.policy import TcirlPolicy
+from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.task import AssemblyGrid, paper_catalogue
+from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, GridPlacement, StackPlacement
+
+GRID = AssemblyGrid(4, 3)
+PLACEMENT = GridPlacement()
+REST = 0.011
+
+
+@pytest.fixture(scope="module")
+def scene():
+    catalogue = paper_catalogue()
+    stock = StackPlacement().stock(catalogue)
+    # Body indices: 0 and 1 are the hands, then the objects in stock order.
+    return SceneIndex({"left": 0, "right": 1}, {item.id: k + 2 for k, item in enumerate(stock)},
+                      {item.id: item.info for item in stock}, {item.id: item.position for item in stock})
+
+
+def _poses(scene, hands=((0.5, -0.2, 0.2), (0.5, 0.2, 0.2)), moved=None):
+    poses = [RigidTransform(list(hands[0])), RigidTransform(list(hands[1]))]
+    for object_id in sorted(scene.object_bodies, key=scene.object_bodies.get):
+        x, y, z = scene.slots[object_id]
+        poses.append(RigidTransform([x, y, z + REST]))
+    for object_id, position in (moved or {}).items():
+        poses[scene.object_bodies[object_id]] = RigidTransform(list(position))
+    return poses
+
+
+def _run(system, poses, seconds):
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    system.get_input_port(0).FixValue(context, poses)
+    simulator.AdvanceTo(seconds)
+    return simulator, context
+
+
+def _rest(scene):
+    return {k: REST for k in scene.object_bodies}
+
+
+def test_sensor_reports_the_object_lifted_in_each_hand(scene):
+    sensor = HandTrackingSensor(scene, rate_hz=100, resting_heights=_rest(scene))
+    poses = _poses(scene, moved={"part_red_hex_1": (0.5, 0.2, 0.17),      # under the right palm
+                                 "fastener_hex_1": (0.5, -0.2, 0.175)})   # under the left palm
+    _, context = _run(sensor, poses, 0.1)
+    assert sensor.GetOutputPort("held_objects").Eval(context) == ("fastener_hex_1", "part_red_hex_1")
+    np.testing.assert_allclose(sensor.GetOutputPort("hand_positions").Eval(context),
+                               [0.5, -0.2, 0.2, 0.5, 0.2, 0.2])
+    assert len(sensor.samples) == 10 and sensor.samples[-1].right == "part_red_hex_1"  # t = 0 .. 0.09
+
+
+def test_an_object_on_the_desk_near_a_hand_is_not_held(scene):
+    sensor = HandTrackingSensor(scene, resting_heights=_rest(scene))
+    x, y, _ = scene.slots["part_red_hex_1"]
+    _, context = _run(sensor, _poses(scene, hands=((0.5, -0.2, 0.2), (x, y, 0.05))), 0.05)
+    assert sensor.GetOutputPort("held_objects").Eval(context) == (None, None)
+
+
+def test_sensor_noise_dropout_and_misidentification_statistics(scene):
+    sensor = HandTrackingSensor(scene, rate_hz=100, position_noise_m=0.01, dropout=0.2,
+                                misidentification=0.05, seed=3, resting_heights=_rest(scene))
+    poses = _poses(scene, moved={"part_red_hex_1": (0.5, 0.2, 0.17)})
+    _run(sensor, poses, 20.0)
+    frames = 2000
+    kept = len(sensor.samples)
+    assert abs(1 - kept / frames - 0.2) < 0.03                         # dropout
+    right_x = np.array([s.right_pos[0] for s in sensor.samples])
+    assert right_x.std() == pytest.approx(0.01, rel=0.1)               # noise
+    wrong = sum(s.right != "part_red_hex_1" for s in sensor.samples) / kept
+    assert abs(wrong - 0.05) < 0.015                                   # misidentification
+    again = HandTrackingSensor(scene, rate_hz=100, position_noise_m=0.01, dropout=0.2,
+                               misidentification=0.05, seed=3, resting_heights=_rest(scene))
+    _run(again, poses, 20.0)
+    assert again.samples == sensor.samples                             # seeded
+
+
+def _estimator(scene):
+    return AssemblyStateEstimator(scene, GRID, PLACEMENT, _rest(scene), rate_hz=20, debounce_s=0.3)
+
+
+def test_estimator_places_a_part_that_rests_in_a_cell(scene):
+    estimator = _estimator(scene)
+    cell = PLACEMENT.cell_centre(GRID, 11)
+    fastener_on_top = (cell[0], cell[1], REST + 0.025)
+    poses = _poses(scene, moved={"part_blue_crisscross_1": (cell[0], cell[1], REST),
+                                 "fastener_crisscross_1": fastener_on_top})
+    _, context = _run(estimator, poses, 0.2)
+    assert estimator.GetOutputPort("task_state").Eval(context).placed == ()     # not yet
+    _, context = _run(estimator, poses, 0.6)
+    state = estimator.GetOutputPort("task_state").Eval(context)
+    assert state.placed == (11,) and state.mask == 1 << 11 and state.last == 11
+    assert state.parts == ((11, "part_blue_crisscross_1"),)
+    assert state.tools == ((11, "fastener_crisscross_1"),)
+    (event,) = estimator.GetOutputPort("placements").Eval(context)
+    assert (event.location, event.part, event.tool) == (11, "part_blue_crisscross_1", "fastener_crisscross_1")
+
+
+def test_estimator_ignores_a_part_carried_over_a_cell(scene):
+    estimator = _estimator(scene)
+    simulator = Simulator(estimator)
+    context = simulator.get_mutable_context()
+    cell = PLACEMENT.cell_centre(GRID, 5)
+    for k in range(20):   # moves 5 mm per frame across the cell, at desk height
+        x = cell[0] - 0.05 + 0.005 * k
+        estimator.get_input_port(0).FixValue(context, _poses(scene, moved={"part_red_hex_1": (x, cell[1], REST)}))
+        simulator.AdvanceTo(0.05 * (k + 1))
+    assert estimator.GetOutputPort("task_state").Eval(context).placed == ()
+    # ... and one lifted above a cell (in a hand) does not count either.
+    estimator.get_input_port(0).FixValue(context, _poses(scene, moved={"part_red_hex_1": (cell[0], cell[1], 0.1)}))
+    simulator.AdvanceTo(2.0)
+    assert estimator.GetOutputPort("task_state").Eval(context).placed == ()
+
+
+@pytest.fixture(scope="module")
+def paper_extended(paper_logs, catalogue):
+    return extend_task_model(learn_task_model(paper_logs, candidate_parts=catalogue.part_kinds), GRID)
+
+
+def test_policy_commands_for_table_1_states(scene, paper_extended):
+    policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES, human_first=2)
+    context = policy.CreateDefaultContext()
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene))
+    expected = {(11, 10): 9, (11, 10, 9): 8, (11, 10, 9, 8, 7, 6): 5, tuple(range(11, 0, -1)): 0}
+    for placed, location in expected.items():
+        policy.GetInputPort("task_state").FixValue(context, TaskState(placed))
+        command = policy.GetOutputPort("command").Eval(context)
+        assert command.prediction == location
+        part, tool = command.outcome.part, command.outcome.tool
+        assert part.kind.get("colour") == ("blue" if location >= 6 else "red")
+        assert tool.kind.type == part.kind.get("shape")
+        assert (part.hand, tool.hand) == ("right", "left")
+    policy.GetInputPort("task_state").FixValue(context, TaskState((11,)))
+    assert policy.GetOutputPort("command").Eval(context).prediction is None     # wait
+    policy.GetInputPort("task_state").FixValue(context, TaskState(tuple(range(11, -1, -1))))
+    assert policy.GetOutputPort("command").Eval(context).prediction == END
+
+
+def test_policy_replans_from_the_observed_state_and_stock(scene, paper_extended):
+    policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES)
+    context = policy.CreateDefaultContext()
+    # The person deviated: after 11, 10 they placed 7 instead of 9.
+    policy.GetInputPort("task_state").FixValue(context, TaskState((11, 10, 7)))
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene))
+    first = policy.GetOutputPort("command").Eval(context)
+    assert first.placed == (11, 10, 7) and first.prediction not in (11, 10, 7)
+    # Take away every blue part: the robot says what is missing instead of guessing.
+    gone = {k: (0.3, 0.0, 0.5) for k, o in scene.objects.items()
+            if o.is_part and o.kind.get("colour") == "blue"}
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene, moved=gone))
+    command = policy.GetOutputPort("command").Eval(context)
+    if command.prediction >= 6:
+        assert "colour blue" in command.outcome.reason
