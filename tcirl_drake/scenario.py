@@ -22,8 +22,9 @@ import yaml
 
 from tcirl_drake.models import resolve_model_url
 from tcirl_drake.task.grid import AssemblyGrid, GridError
-from tcirl_drake.task.layout import GridPlacement, StackPlacement
-from tcirl_drake.task.objects import ObjectCatalogue, paper_catalogue
+from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, GridPlacement, StackPlacement
+from tcirl_drake.task.objects import (PAPER_FASTENERS_PER_TYPE, PAPER_PARTS_PER_KIND,
+                                      ObjectCatalogue, paper_catalogue)
 from tcirl_drake.task.rules import AttributeRule, AttributeRules, RuleError
 from tcirl_drake.task.style import StyleError, WorkingStyle
 
@@ -103,17 +104,18 @@ class SensorConfig:
 
 @dataclass
 class WorkcellConfig:
-    grid_centre: list[float] = field(default_factory=lambda: [0.30, 0.0, 0.0])
-    cell_size: float = 0.07
+    # Defaults come from tcirl_drake.task.layout, so the numbers live in one place.
+    grid_centre: list[float] = field(default_factory=lambda: list(GridPlacement().centre))
+    cell_size: float = GridPlacement().cell_size
     assembly_zone_size: list[float] = field(default_factory=lambda: [0.30, 0.40])  # x, y (m)
-    stack_origin: list[float] = field(default_factory=lambda: [-0.12, -0.30, 0.0])
-    stack_row_step: list[float] = field(default_factory=lambda: [0.06, 0.0, 0.0])
-    stack_col_step: list[float] = field(default_factory=lambda: [0.0, 0.055, 0.0])
-    stack_slots_per_row: int = 12
-    parts_per_kind: int = 2
-    fasteners_per_type: int = 5
-    arm_home_left: list[float] = field(default_factory=lambda: [-0.05, 0.20, 0.20])
-    arm_home_right: list[float] = field(default_factory=lambda: [-0.05, -0.20, 0.20])
+    stack_origin: list[float] = field(default_factory=lambda: list(StackPlacement().origin))
+    stack_row_step: list[float] = field(default_factory=lambda: list(StackPlacement().row_step))
+    stack_col_step: list[float] = field(default_factory=lambda: list(StackPlacement().col_step))
+    stack_slots_per_row: int = StackPlacement().slots_per_row
+    parts_per_kind: int = PAPER_PARTS_PER_KIND
+    fasteners_per_type: int = PAPER_FASTENERS_PER_TYPE
+    arm_home_left: list[float] = field(default_factory=lambda: list(DEFAULT_ARM_HOMES["left"]))
+    arm_home_right: list[float] = field(default_factory=lambda: list(DEFAULT_ARM_HOMES["right"]))
     robot_model: str = "package://tcirl_drake_models/yumi/yumi.urdf"
 
     def grid_placement(self) -> GridPlacement:
