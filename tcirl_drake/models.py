@@ -5,9 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from tcirl_drake.task.objects import ObjectInfo, PartKind
+
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 PACKAGE_NAME = "tcirl_drake_models"
 YUMI_URL = f"package://{PACKAGE_NAME}/yumi/yumi.urdf"
+WORKSPACE = f"package://{PACKAGE_NAME}/workspace"
 
 
 def add_model_package(parser) -> None:
@@ -41,3 +44,15 @@ def model_file_url(url: str, relative_to: Path | None = None) -> str:
     if url.startswith(f"package://{PACKAGE_NAME}/"):
         return url
     return resolve_model_url(url, relative_to).as_uri()
+
+
+def object_model_file(info: ObjectInfo) -> str:
+    if isinstance(info.kind, PartKind):
+        return f"{WORKSPACE}/part_{info.kind.get('colour')}_{info.kind.get('shape')}.sdf"
+    return f"{WORKSPACE}/fastener_{info.kind.type}.sdf"
+
+
+def object_body_name(info: ObjectInfo) -> str:
+    if isinstance(info.kind, PartKind):
+        return f"part_{info.kind.get('colour')}_{info.kind.get('shape')}"
+    return f"fastener_{info.kind.type}"

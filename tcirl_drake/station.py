@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common.schema import Rotation, Transform
-from pydrake.geometry import (Box, MeshcatVisualizer, MeshcatVisualizerParams, Role,
+from pydrake.geometry import (Box, CollisionFilterDeclaration, GeometrySet, MeshcatVisualizer, MeshcatVisualizerParams, Role,
                               SceneGraph)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import (AddModel, AddWeld, ModelDirective, ModelDirectives,
@@ -26,20 +26,19 @@ from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from tcirl_drake.models import PACKAGE_NAME, YUMI_URL, add_model_package, model_file_url
+from tcirl_drake.models import (YUMI_URL, add_model_package, model_file_url, object_body_name,
+                                object_model_file, WORKSPACE)
+from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET
+from tcirl_drake.yumi import ARM_JOINTS, SYNC_POSE_DEG, TCP_OFFSET
 from tcirl_drake.scenario import Scenario
 from tcirl_drake.task.grid import AssemblyGrid
 from tcirl_drake.task.objects import ObjectInfo, PartKind
 from tcirl_drake.task.stock import Stock
 
-WORKSPACE = f"package://{PACKAGE_NAME}/workspace"
 # yumi_body sits 0.1 m above the desk (the body's underside at z = -0.1, facts §1), facing
 # +x; the human's torso frame is on the far side of the desk.
 YUMI_POSE = RigidTransform([-0.30, 0.0, 0.10])
 HUMAN_POSE = RigidTransform([0.70, 0.0, 0.0])
-ARM_JOINTS = [1, 2, 7, 3, 4, 5, 6]          # physical order, ABB numbers (facts §1)
-# ABB synchronisation pose in physical order (facts §6), degrees.
-SYNC_POSE_DEG = {"r": [0, -130, -135, 30, 0, 40, 0], "l": [0, -130, 135, 30, 0, 40, 0]}
 FINGER_OPEN = 0.02
 HAND_HOME = {"x": -0.25, "y": 0.0, "z": -0.10}   # hand slides, from the shoulder points
 # Stiff, because SAP's joint PD is implicit: at p = 3000 the arm holds the sync pose to
@@ -48,18 +47,6 @@ ARM_GAINS = PdControllerGains(p=5000.0, d=250.0)
 WRIST_GAINS = PdControllerGains(p=1000.0, d=50.0)
 FINGER_GAINS = PdControllerGains(p=400.0, d=10.0)
 HAND_GAINS = PdControllerGains(p=800.0, d=80.0)
-
-
-def object_model_file(info: ObjectInfo) -> str:
-    if isinstance(info.kind, PartKind):
-        return f"{WORKSPACE}/part_{info.kind.get('colour')}_{info.kind.get('shape')}.sdf"
-    return f"{WORKSPACE}/fastener_{info.kind.type}.sdf"
-
-
-def object_body_name(info: ObjectInfo) -> str:
-    if isinstance(info.kind, PartKind):
-        return f"part_{info.kind.get('colour')}_{info.kind.get('shape')}"
-    return f"fastener_{info.kind.type}"
 
 
 def directives(stock: Stock, robot_url: str = YUMI_URL) -> ModelDirectives:
@@ -85,21 +72,19 @@ def directives(stock: Stock, robot_url: str = YUMI_URL) -> ModelDirectives:
 
 
 GRASPERS = ("robot_left", "robot_right", "human_left", "human_right")
-TCP_OFFSET = 0.1142                   # along gripper_*_base z (facts §4)
 GRASP_TCP_HEIGHT = 0.035              # TCP above the desk when grasping: fingertips 13 mm up
-HAND_HALF_THICKNESS = 0.015
 
 
 def grasp_offset(grasper: str, info: ObjectInfo) -> RigidTransform:
     """X_GO: where a grasped object sits in the grasper's body frame. The gripper holds it
-    centred between the fingers with the TCP z axis pointing down into it; a hand holds it
-    upright just below the palm."""
+    centred between the fingers with the TCP z axis pointing down into it; a hand (which
+    only translates) holds it upright in front of its fingers, towards the robot, so a
+    hand can take an object that a gripper holds from above."""
     centre = resting_height(info) - 0.001          # object centre above its base
     if grasper.startswith("robot"):
         return RigidTransform(RotationMatrix.MakeXRotation(math.pi),
                               [0.0, 0.0, TCP_OFFSET + GRASP_TCP_HEIGHT - centre])
-    top = 2 * centre
-    return RigidTransform([0.0, 0.0, -HAND_HALF_THICKNESS - top / 2])
+    return RigidTransform(-HAND_HOLD_OFFSET)
 
 
 def grasper_body_name(grasper: str) -> str:
@@ -176,6 +161,18 @@ def _add_grasp_constraints(plant: MultibodyPlant, stock: Stock) -> dict:
     return constraints
 
 
+def _hands_pass_through_objects(plant: MultibodyPlant, scene_graph: SceneGraph, stock: Stock) -> None:
+    """The simulated hands do not collide with the objects or with each other: a real
+    person's fingers find their way between parts and past the other hand; box-shaped
+    palms would knock things over. (What a hand holds still collides with everything.)"""
+    hands = GeometrySet([g for side in ("left", "right")
+                         for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(f"{side}_hand"))])
+    objects = GeometrySet([g for item in stock for g in plant.GetCollisionGeometriesForBody(
+        plant.GetBodyByName(object_body_name(item.info), plant.GetModelInstanceByName(item.id)))])
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeBetween(hands, objects).ExcludeWithin(hands))
+
+
 def _set_gains(plant: MultibodyPlant) -> None:
     for index in plant.GetJointActuatorIndices():
         actuator = plant.get_joint_actuator(index)
@@ -211,11 +208,12 @@ def default_desired_state(plant: MultibodyPlant, model) -> np.ndarray:
 
 
 def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = None,
-                  hold_still: bool = True) -> Station:
+                  add_systems=None) -> Station:
     """The workcell of ``scenario`` (its collaboration grid unless ``grid`` is given).
 
-    With ``hold_still`` the robot's and hands' PD targets are constant (their default
-    poses); the systems layer connects its controllers instead."""
+    ``add_systems(builder, station)`` adds the systems that drive the robot's and the
+    hands' PD targets and connects them before the diagram is built; without it the
+    targets are constant (everything holds its default pose)."""
     grid = grid or scenario.collaboration.grid.grid()
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(
@@ -235,19 +233,23 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
     _set_gains(plant)
     _set_default_poses(plant)
     plant.Finalize()
-    if hold_still:
-        for model in (plant.GetModelInstanceByName("yumi"), plant.GetModelInstanceByName("human")):
-            source = builder.AddSystem(ConstantVectorSource(default_desired_state(plant, model)))
-            builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(model))
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
-                                       MeshcatVisualizerParams(role=Role.kIllustration))
-    diagram = builder.Build()
-    diagram.set_name("tcirl_station")
+    _hands_pass_through_objects(plant, scene_graph, stock)
     bodies = {item.id: plant.GetBodyByName(object_body_name(item.info),
                                            plant.GetModelInstanceByName(item.id))
               for item in stock}
-    return Station(diagram, plant, scene_graph, meshcat, stock, grid, bodies, constraints)
+    station = Station(None, plant, scene_graph, meshcat, stock, grid, bodies, constraints)
+    if add_systems is None:
+        for model in (plant.GetModelInstanceByName("yumi"), plant.GetModelInstanceByName("human")):
+            source = builder.AddSystem(ConstantVectorSource(default_desired_state(plant, model)))
+            builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(model))
+    else:
+        add_systems(builder, station)
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                       MeshcatVisualizerParams(role=Role.kIllustration))
+    station.diagram = builder.Build()
+    station.diagram.set_name("tcirl_station")
+    return station
 
 
 def frame_workcell(meshcat) -> None:

@@ -14,7 +14,8 @@ from pydrake.systems.analysis import Simulator
 
 from tcirl_drake.models import MODELS_DIR, YUMI_URL, add_model_package
 from tcirl_drake.scenario import load_scenario
-from tcirl_drake.station import SYNC_POSE_DEG, ARM_JOINTS, build_station
+from tcirl_drake.station import build_station
+from tcirl_drake.yumi import ARM_JOINTS, SYNC_POSE_DEG
 
 ROOT = Path(__file__).resolve().parents[1]
 # (lower, upper, velocity) per ABB axis, facts §3.

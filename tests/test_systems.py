@@ -161,3 +161,20 @@ def test_policy_replans_from_the_observed_state_and_stock(scene, paper_extended)
     command = policy.GetOutputPort("command").Eval(context)
     if command.prediction >= 6:
         assert "colour blue" in command.outcome.reason
+
+
+def test_estimator_attaches_a_fastener_put_on_later(scene):
+    estimator = _estimator(scene)
+    simulator = Simulator(estimator)
+    context = simulator.get_mutable_context()
+    cell = PLACEMENT.cell_centre(GRID, 11)
+    part_only = _poses(scene, moved={"part_blue_hex_1": (cell[0], cell[1], REST)})
+    estimator.get_input_port(0).FixValue(context, part_only)
+    simulator.AdvanceTo(1.0)
+    assert estimator.GetOutputPort("task_state").Eval(context).tools == ((11, None),)
+    with_tool = _poses(scene, moved={"part_blue_hex_1": (cell[0], cell[1], REST),
+                                     "fastener_hex_2": (cell[0], cell[1], REST + 0.026)})
+    estimator.get_input_port(0).FixValue(context, with_tool)
+    simulator.AdvanceTo(1.5)
+    assert estimator.GetOutputPort("task_state").Eval(context).tools == ((11, "fastener_hex_2"),)
+    assert estimator.GetOutputPort("placements").Eval(context)[0].tool == "fastener_hex_2"

@@ -35,6 +35,7 @@ class Delivery:
     arm: str
     distance: float       # from the arm's work home to the object (m)
     hand: str
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)   # where the object lies
 
 
 @dataclass(frozen=True)
@@ -92,5 +93,5 @@ def generate_assistance(location: int, c_loc: LocationConstraints, c_obj: Object
         return NoAssistance(location, f"no hand preference was learned for {part.kind.name} "
                                       f"with {tool_kind.name}")
     return Assistance(location,
-                      Delivery(part.id, part.kind, part_arm, part_distance, hands[0]),
-                      Delivery(tool.id, tool_kind, tool_arm, tool_distance, hands[1]))
+                      Delivery(part.id, part.kind, part_arm, part_distance, hands[0], part.position),
+                      Delivery(tool.id, tool_kind, tool_arm, tool_distance, hands[1], tool.position))

@@ -24,9 +24,8 @@ from pydrake.solvers import Solve
 from pydrake.systems.framework import DiagramBuilder
 
 from tcirl_drake.models import PACKAGE_NAME, YUMI_URL, add_model_package
+from tcirl_drake.yumi import ARM_JOINTS, ARM_SIDE, SYNC_POSE_DEG
 
-ARM_SIDE = {"left": "l", "right": "r"}
-ARM_JOINT_ORDER = [1, 2, 7, 3, 4, 5, 6]
 
 
 class UnreachableTarget(RuntimeError):
@@ -67,7 +66,7 @@ class ArmPlanner:
     def arm_indices(self, arm: str) -> list[int]:
         side = ARM_SIDE[arm]
         return [self.plant.GetJointByName(f"yumi_joint_{k}_{side}").position_start()
-                for k in ARM_JOINT_ORDER]
+                for k in ARM_JOINTS]
 
     def tcp_pose(self, q: np.ndarray, arm: str) -> RigidTransform:
         self.plant.SetPositions(self.plant_context, q)
@@ -103,7 +102,6 @@ class ArmPlanner:
             f"{best_failure} (tried {len(seeds)} starting configurations)")
 
     def _sync_like(self, q: np.ndarray, arm: str) -> np.ndarray:
-        from tcirl_drake.station import SYNC_POSE_DEG
         out = q.copy()
         out[self.arm_indices(arm)] = np.radians(SYNC_POSE_DEG[ARM_SIDE[arm]])
         return out

@@ -104,9 +104,21 @@ class AssemblyStateEstimator(LeafSystem):
                 events = events + (Placement(round(previous.since, 6), location, part, tool),)
                 occupied.add(location)
                 candidates.pop(part)
+        task, events = self._attach_late_tools(poses, task, events)
         state.get_mutable_abstract_state(self._state).set_value(task)
         state.get_mutable_abstract_state(self._candidates).set_value(candidates)
         state.get_mutable_abstract_state(self._events).set_value(events)
+
+    def _attach_late_tools(self, poses, task: TaskState, events: tuple):
+        """A fastener put on a part after the part was registered is its tool too."""
+        missing = [location for location, tool in task.tools if tool is None]
+        if not missing:
+            return task, events
+        tools = dict(task.tools)
+        for location in missing:
+            tools[location] = self._tool_on(poses, location, dict(task.parts)[location])
+        events = tuple(Placement(e.t, e.location, e.part, tools[e.location]) for e in events)
+        return TaskState(task.placed, task.parts, tuple((k, tools[k]) for k, _ in task.tools)), events
 
     def _tool_on(self, poses, location: int, part: str) -> str | None:
         """A fastener lying within the part's cell and above the desk (on the part)."""

@@ -23,7 +23,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from tcirl_drake.learning.demo_log import HandSample
 from tcirl_drake.systems.scene import SceneIndex
 
-GRASP_RADIUS = 0.06          # palm centre to object centre (m)
+GRASP_RADIUS = 0.10          # palm centre to held object centre (m); a hand holds at 8 cm
 LIFT_CLEARANCE = 0.01        # an object this far above its resting height is off the desk
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from pydrake.multibody.plant import MultibodyPlant
 
+from tcirl_drake.models import object_body_name
 from tcirl_drake.task.objects import ObjectInfo
 from tcirl_drake.task.stock import Stock
 
@@ -20,7 +21,6 @@ class SceneIndex:
 
     @staticmethod
     def of(plant: MultibodyPlant, stock: Stock) -> "SceneIndex":
-        from tcirl_drake.station import object_body_name
         hands = {side: int(plant.GetBodyByName(f"{side}_hand").index()) for side in ("left", "right")}
         bodies, objects, slots = {}, {}, {}
         for item in stock:

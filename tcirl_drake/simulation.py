@@ -1,0 +1,162 @@
+"""One diagram, one Simulator: the station with the sensor, the estimator, the policy,
+the dual-arm controller and the simulated human wired to it, and the loop that runs it.
+
+The loop advances the simulator in short chunks and, between them, switches the weld
+constraints so that each gripper and hand holds what its system says (Drake keeps a
+constraint's status in the plant context, so it is set from outside the systems). A
+handover is the moment the person's hand takes an object a gripper holds: the hand's weld
+goes on and the gripper's goes off in the same instant.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.primitives import ConstantValueSource
+
+from tcirl_drake.learning.model import ExtendedTaskModel
+from tcirl_drake.learning.scripted import same_shape_tool
+from tcirl_drake.scenario import HumanConfig, Scenario
+from tcirl_drake.station import (GRASP_TCP_HEIGHT, HAND_HOME, HUMAN_POSE, YUMI_POSE, Station,
+                                 build_station, resting_height)
+from tcirl_drake.systems.arm_planner import ArmPlanner
+from tcirl_drake.systems.assembly_state import AssemblyStateEstimator
+from tcirl_drake.systems.dual_arm_controller import DualArmController
+from tcirl_drake.systems.hand_tracking import HandTrackingSensor
+from tcirl_drake.systems.policy import PolicyCommand, TcirlPolicy
+from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.systems.simulated_human import HANDS, SimulatedHuman
+from tcirl_drake.task.grid import AssemblyGrid
+
+SHOULDER_Y = {"left": -0.20, "right": 0.20}     # models/workspace human.sdf
+SHOULDER_Z = 0.30
+
+
+@dataclass
+class Workcell:
+    station: Station
+    sensor: HandTrackingSensor
+    estimator: AssemblyStateEstimator
+    controller: DualArmController
+    human: SimulatedHuman
+    policy: TcirlPolicy | None
+    simulator: Simulator | None = None
+    held: set = field(default_factory=set)      # active (grasper, object) welds
+    handovers: list = field(default_factory=list)
+
+    @property
+    def context(self):
+        return self.simulator.get_context()
+
+    def task_state(self):
+        return self.estimator.GetOutputPort("task_state").Eval(
+            self.estimator.GetMyContextFromRoot(self.context))
+
+
+def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *,
+                   model: ExtendedTaskModel | None = None, fixed_command: PolicyCommand | None = None,
+                   fetch_all: bool = False, human_first: int = 2, meshcat=None) -> Workcell:
+    """The collaboration (a policy from ``model``, or ``fixed_command``) or, with
+    ``fetch_all`` and neither, the teaching phase, where the robot stands by."""
+    parts = {}
+    seed = scenario.random_seed
+
+    def add_systems(builder, station: Station):
+        plant = station.plant
+        scene = SceneIndex.of(plant, station.stock)
+        rest = {item.id: resting_height(item.info) for item in station.stock}
+        sensor_config = scenario.sensor
+        sensor = builder.AddSystem(HandTrackingSensor(
+            scene, sensor_config.rate_hz, sensor_config.position_noise_m,
+            sensor_config.dropout_rate, sensor_config.misidentification_rate, seed, rest))
+        estimator = builder.AddSystem(AssemblyStateEstimator(
+            scene, grid, scenario.workcell.grid_placement(), rest))
+        planner = ArmPlanner(YUMI_POSE, seed=seed)
+        controller = builder.AddSystem(DualArmController(
+            plant, planner, {k: GRASP_TCP_HEIGHT for k in rest}))
+        shoulders = {h: HUMAN_POSE.translation() + [0.0, SHOULDER_Y[h], SHOULDER_Z] for h in HANDS}
+        home = np.array([HAND_HOME[a] for _ in HANDS for a in ("x", "y", "z")])
+        person = builder.AddSystem(SimulatedHuman(
+            scene, grid, scenario.workcell.grid_placement(), shoulders, home, rest,
+            human.style(), human.attribute_rules(), same_shape_tool, human.tool_hand,
+            fetch_all=fetch_all, human_first=human_first))
+        poses = plant.get_body_poses_output_port()
+        for system in (sensor, estimator, person):
+            builder.Connect(poses, system.GetInputPort("body_poses"))
+        policy = None
+        if model is not None:
+            policy = builder.AddSystem(TcirlPolicy(model, scene, scenario.workcell.arm_homes(),
+                                                   human_first))
+            builder.Connect(poses, policy.GetInputPort("body_poses"))
+            builder.Connect(estimator.GetOutputPort("task_state"), policy.GetInputPort("task_state"))
+            command = policy.GetOutputPort("command")
+        else:
+            source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(
+                fixed_command or PolicyCommand((), None))))
+            command = source.get_output_port()
+        builder.Connect(command, controller.GetInputPort("command"))
+        builder.Connect(sensor.GetOutputPort("held_objects"), controller.GetInputPort("human_holds"))
+        yumi, human_model = plant.GetModelInstanceByName("yumi"), plant.GetModelInstanceByName("human")
+        builder.Connect(plant.get_state_output_port(yumi), controller.GetInputPort("robot_state"))
+        builder.Connect(controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(yumi))
+        builder.Connect(person.GetOutputPort("desired_state"), plant.get_desired_state_input_port(human_model))
+        builder.Connect(controller.GetOutputPort("grasp"), person.GetInputPort("robot_grasp"))
+        builder.Connect(estimator.GetOutputPort("task_state"), person.GetInputPort("task_state"))
+        parts.update(sensor=sensor, estimator=estimator, controller=controller, human=person,
+                     policy=policy)
+
+    station = build_station(scenario, meshcat=meshcat, grid=grid, add_systems=add_systems)
+    _check_hand_actuators(station)
+    workcell = Workcell(station, **parts)
+    workcell.simulator = Simulator(station.diagram, station.create_context())
+    return workcell
+
+
+def _check_hand_actuators(station: Station) -> None:
+    plant = station.plant
+    names = [plant.get_joint_actuator(i).joint().name()
+             for i in plant.GetJointActuatorIndices(plant.GetModelInstanceByName("human"))]
+    expected = [f"{h}_hand_{a}" for h in HANDS for a in ("x", "y", "z")]
+    if names != expected:
+        raise RuntimeError(f"the human model's actuators are {names}, expected {expected}")
+
+
+def sync_grasps(workcell: Workcell) -> None:
+    """Make the weld constraints match what the controller and the person hold."""
+    context = workcell.simulator.get_mutable_context()
+    controller, human = workcell.controller, workcell.human
+    robot = controller.GetOutputPort("grasp").Eval(controller.GetMyContextFromRoot(context))
+    hands = human.GetOutputPort("grasp").Eval(human.GetMyContextFromRoot(context))
+    wanted = {(f"human_{h}", o) for h, o in zip(HANDS, hands) if o is not None}
+    in_hands = {o for _, o in wanted}
+    wanted |= {(f"robot_{a}", o) for a, o in zip(("left", "right"), robot)
+               if o is not None and o not in in_hands}
+    for pair in workcell.held - wanted:
+        workcell.station.set_held(context, *pair, False)
+    for pair in wanted - workcell.held:
+        if pair[0].startswith("human") and any(g.startswith("robot") and o == pair[1]
+                                               for g, o in workcell.held):
+            workcell.handovers.append((context.get_time(), pair[1], pair[0]))
+        workcell.station.set_held(context, *pair, True)
+    workcell.held = wanted
+
+
+def run(workcell: Workcell, until: Callable[[Workcell], bool], max_time: float,
+        chunk: float = 0.02, progress: Callable[[Workcell], None] | None = None) -> dict:
+    """Advance until ``until(workcell)`` or ``max_time`` simulated seconds; returns timing."""
+    simulator = workcell.simulator
+    start_wall, start_sim = time.perf_counter(), simulator.get_context().get_time()
+    while simulator.get_context().get_time() < max_time and not until(workcell):
+        simulator.AdvanceTo(simulator.get_context().get_time() + chunk)
+        sync_grasps(workcell)
+        if progress:
+            progress(workcell)
+    wall = time.perf_counter() - start_wall
+    simulated = simulator.get_context().get_time() - start_sim
+    return {"wall_s": wall, "simulated_s": simulated,
+            "real_time_factor": simulated / wall if wall > 0 else float("nan")}

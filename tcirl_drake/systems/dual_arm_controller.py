@@ -1,0 +1,205 @@
+"""DualArmController: turns the policy's assistance command into arm motions.
+
+Inputs ``command`` (PolicyCommand), ``robot_state`` (the YuMi's [q; v]) and
+``human_holds`` (the hand-tracking sensor's held objects). For an Assistance it plans,
+with the ArmPlanner's IK, each delivery (the part, then the fastener): above the object,
+down to it, grasp, lift, to the handover pose in front of the receiving hand, wait until
+the tracker sees the person holding it, let go, back to the arm's home. Motions are
+smooth joint-space segments within the joint velocity limits; the plant's PD tracks the
+``desired_state`` output (actuator order), updated at ``rate_hz``. The ``grasp`` output
+says which object each gripper holds: the loop that advances the simulator switches the
+station's weld constraints to match (Drake keeps their status in the plant context).
+
+A target neither arm can reach is reported in ``failures`` (object, arm, reason) before
+any arm moves, and the delivery is skipped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from tcirl_drake.learning.assistance import Assistance, Delivery
+from tcirl_drake.systems.arm_planner import ArmPlanner, UnreachableTarget, top_down
+from tcirl_drake.systems.motion import Motion
+from tcirl_drake.systems.policy import PolicyCommand
+
+ARMS = ("left", "right")
+APPROACH_HEIGHT = 0.09           # TCP above the grasp height before going down (m)
+FINGERS_OPEN, FINGERS_HOLD = 0.025, 0.021
+# After the tracker sees the person holding the object, the gripper keeps it this long so
+# the person's grip is established before it opens (a real robot would feel the pull).
+LET_GO_DELAY = 0.4
+
+
+def handover_point(hand: str) -> tuple[float, float, float]:
+    """Where the robot presents an object for the person's ``hand`` (the person's right
+    is +y), above the middle of the desk."""
+    return (0.16, 0.13 if hand == "right" else -0.13, 0.16)
+
+
+@dataclass(frozen=True)
+class Step:
+    kind: str                      # "move", "grasp", "release", "wait_taken", "pause"
+    arm: str = ""
+    q: np.ndarray | None = None    # move: the 18 YuMi positions to reach
+    object_id: str = ""
+    fingers: float = FINGERS_OPEN
+    duration: float = 0.0          # pause
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    handled: tuple[int, ...] | None = None         # the placed-state last planned for
+    steps: tuple[Step, ...] = ()
+    index: int = 0
+    motion: Motion | None = None
+    since: float | None = None                     # when a pause began
+    held: tuple[str | None, str | None] = (None, None)
+    fingers: tuple[float, float] = (FINGERS_OPEN, FINGERS_OPEN)
+    q: np.ndarray | None = None                    # current target (planner order)
+
+
+class DualArmController(LeafSystem):
+    def __init__(self, station_plant: MultibodyPlant, planner: ArmPlanner,
+                 grasp_heights: dict[str, float], rate_hz: float = 50.0):
+        super().__init__()
+        self._planner = planner
+        self._grasp_heights = grasp_heights      # object id -> TCP height for grasping it
+        yumi = station_plant.GetModelInstanceByName("yumi")
+        actuators = [station_plant.get_joint_actuator(i) for i in station_plant.GetJointActuatorIndices(yumi)]
+        p = planner.plant
+        self._act_q = np.array([p.GetJointByName(a.joint().name()).position_start() for a in actuators])
+        self._finger_q = {arm: [p.GetJointByName(f"gripper_{arm[0]}_{j}").position_start()
+                                for j in ("joint", "joint_m")] for arm in ARMS}
+        self._velocity_limits = p.GetVelocityUpperLimits()
+        self._velocity_limits[self._velocity_limits > 100] = 1.0
+        # robot_state lists the YuMi's positions in increasing plant order.
+        starts = sorted(station_plant.get_joint(j).position_start()
+                        for j in station_plant.GetJointIndices(yumi)
+                        if station_plant.get_joint(j).num_positions())
+        by_start = {p.get_joint(j).position_start(): p.get_joint(j).name()
+                    for j in p.GetJointIndices() if p.get_joint(j).num_positions()}
+        self._station_q = np.array([starts.index(station_plant.GetJointByName(by_start[k]).position_start())
+                                    for k in sorted(by_start)])
+        self.failures: list[tuple[str, str, str]] = []
+        self.plans: list[tuple[float, str, str, str]] = []   # (t, object, arm, hand)
+        self._command = self.DeclareAbstractInputPort(
+            "command", AbstractValue.Make(PolicyCommand((), None)))
+        self._robot_state = self.DeclareVectorInputPort("robot_state", 36)
+        self._human = self.DeclareAbstractInputPort("human_holds", AbstractValue.Make((None, None)))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(ControllerState()))
+        self._desired = self.DeclareDiscreteState(2 * len(actuators))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._update)
+        self.DeclareVectorOutputPort("desired_state", BasicVector(2 * len(actuators)),
+                                     lambda c, o: o.SetFromVector(c.get_discrete_state_vector().value()))
+        self.DeclareAbstractOutputPort("grasp", lambda: AbstractValue.Make((None, None)),
+                                       lambda c, o: o.set_value(c.get_abstract_state(self._state).get_value().held))
+
+    # ---------------------------------------------------------------- planning
+
+    def _measured_q(self, context) -> np.ndarray:
+        """The YuMi's positions in planner order (the two plants share the model)."""
+        x = self._robot_state.Eval(context)
+        q = np.zeros(self._planner.plant.num_positions())
+        q[: len(self._station_q)] = x[self._station_q]
+        return q
+
+    def plan_assistance(self, assistance: Assistance, q_start: np.ndarray, t: float) -> list[Step]:
+        steps, q = [], q_start.copy()
+        for delivery in (assistance.part, assistance.tool):
+            plan = self._plan_delivery(delivery, q, delivery.position, t)
+            if plan:
+                steps += plan
+                q = plan[-1].q
+        return steps
+
+    def _plan_delivery(self, delivery: Delivery, q: np.ndarray, position, t: float) -> list[Step]:
+        """IK for every pose of one delivery before anything moves; the other arm is tried
+        when the chosen one cannot reach."""
+        reasons = []
+        for arm in (delivery.arm, "right" if delivery.arm == "left" else "left"):
+            try:
+                return self._poses_for(arm, delivery, q, position, t)
+            except UnreachableTarget as e:
+                reasons.append(str(e))
+        self.failures.append((delivery.object_id, delivery.arm, "; ".join(reasons)))
+        return []
+
+    def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position, t: float) -> list[Step]:
+        x, y, _ = position
+        h = self._grasp_heights[delivery.object_id]
+        solve = self._planner.solve
+        what = delivery.object_id
+        above = solve(arm, top_down((x, y, h + APPROACH_HEIGHT)), q, f"above {what}").q
+        at = solve(arm, top_down((x, y, h)), above, what).q
+        handover = solve(arm, top_down(handover_point(delivery.hand)), above,
+                         f"the handover pose for {what}").q
+        home = q.copy()
+        self.plans.append((t, what, arm, delivery.hand))
+        return [Step("move", arm, above), Step("move", arm, at),
+                Step("grasp", arm, at, what, FINGERS_HOLD), Step("move", arm, above, what, FINGERS_HOLD),
+                Step("move", arm, handover, what, FINGERS_HOLD), Step("wait_taken", arm, handover, what),
+                Step("pause", arm, handover, what, duration=LET_GO_DELAY),
+                Step("release", arm, handover, what), Step("move", arm, home)]
+
+    # ---------------------------------------------------------------- running
+
+    def _update(self, context, state):
+        t = context.get_time()
+        s: ControllerState = context.get_abstract_state(self._state).get_value()
+        if s.q is None:
+            s = replace(s, q=self._measured_q(context))
+        command: PolicyCommand = self._command.Eval(context)
+        if s.index >= len(s.steps) and command.placed != s.handled and \
+                isinstance(command.outcome, Assistance):
+            steps = self.plan_assistance(command.outcome, s.q, t)
+            s = replace(s, handled=command.placed, steps=tuple(steps), index=0, motion=None)
+        s = self._advance(s, t, context)
+        state.get_mutable_abstract_state(self._state).set_value(s)
+        q = s.q.copy()
+        v = np.zeros_like(q)
+        if s.motion is not None:
+            q, v = s.motion.sample(t)
+        for k, arm in enumerate(ARMS):
+            q[self._finger_q[arm]] = s.fingers[k]
+            v[self._finger_q[arm]] = 0.0
+        state.get_mutable_discrete_state().set_value(np.concatenate([q[self._act_q], v[self._act_q]]))
+
+    def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
+        while s.index < len(s.steps):
+            step = s.steps[s.index]
+            arm_k = ARMS.index(step.arm)
+            if step.kind == "move":
+                if s.motion is None:
+                    fingers = list(s.fingers)
+                    fingers[arm_k] = step.fingers
+                    s = replace(s, motion=Motion.timed(s.q, step.q, t, self._velocity_limits),
+                                fingers=tuple(fingers))
+                if t < s.motion.t1:
+                    return s
+                s = replace(s, q=step.q.copy(), motion=None, index=s.index + 1)
+            elif step.kind == "grasp":
+                held, fingers = list(s.held), list(s.fingers)
+                held[arm_k], fingers[arm_k] = step.object_id, step.fingers
+                s = replace(s, held=tuple(held), fingers=tuple(fingers), index=s.index + 1)
+            elif step.kind == "pause":
+                if s.since is None:
+                    s = replace(s, since=t)
+                if t < s.since + step.duration:
+                    return s
+                s = replace(s, since=None, index=s.index + 1)
+            elif step.kind == "wait_taken":
+                if step.object_id not in self._human.Eval(context):
+                    return s
+                s = replace(s, index=s.index + 1)
+            elif step.kind == "release":
+                held, fingers = list(s.held), list(s.fingers)
+                held[arm_k], fingers[arm_k] = None, FINGERS_OPEN
+                s = replace(s, held=tuple(held), fingers=tuple(fingers), index=s.index + 1)
+        return s

@@ -1,0 +1,238 @@
+"""SimulatedHuman: the person, driving their two hands through the plant.
+
+Inputs ``body_poses``, ``robot_grasp`` (which object each robot gripper holds) and
+``task_state`` (the estimator's view of what is placed). Outputs ``desired_state`` for
+the hands' x-y-z slides (the plant's PD moves them) and ``grasp`` (which object each hand
+holds; the loop advancing the simulator switches the weld constraints to match).
+
+Its decisions come from its scenario style, never from the learned model:
+- where: the first free location in its own order (``WorkingStyle.next_location``);
+- what: a part its attribute rules allow there and the fastener that fits it, in its
+  preferred hands (part hand and ``tool_hand``);
+- teaching, and the first ``human_first`` placements of the collaboration: it fetches
+  both objects from the stack itself;
+- afterwards it waits for the robot to hold an object out at a handover pose and takes it
+  with the hand it uses for that kind of object; with part and fastener in hand it places
+  them (the fastener on the part) where *it* wants to work next. A part that does not
+  fit there is refused (left in the gripper, and listed in ``refused``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from tcirl_drake.systems.assembly_state import TaskState
+from tcirl_drake.systems.motion import Motion
+from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.task.grid import AssemblyGrid
+from tcirl_drake.task.layout import GridPlacement
+from tcirl_drake.task.objects import PartKind, ToolKind
+from tcirl_drake.task.rules import AttributeRules
+from tcirl_drake.task.style import WorkingStyle
+
+HANDS = ("left", "right")
+# A hand holds an object in front of its fingers (towards -x, the robot) and a little
+# below the palm's centre; see tcirl_drake.station.grasp_offset.
+HAND_HOLD_OFFSET = np.array([0.08, 0.0, 0.005])   # palm minus held object (world frame)
+LIFT = 0.10
+HAND_SPEED = 0.5                  # m/s, peak, per slide axis
+OFFER_SPEED = 0.01                # a robot-held object slower than this is being offered
+
+
+@dataclass(frozen=True)
+class HumanStep:
+    kind: str                     # "move", "grasp", "release"
+    hand: str
+    target: np.ndarray | None = None   # palm position (world) for "move"
+    object_id: str = ""
+
+
+@dataclass(frozen=True)
+class HumanState:
+    steps: tuple[HumanStep, ...] = ()
+    index: int = 0
+    motion: Motion | None = None
+    q: np.ndarray | None = None           # slide targets [left xyz, right xyz]
+    held: tuple[str | None, str | None] = (None, None)
+    placed: tuple[int, ...] = ()          # what this person has placed, in order
+    goal: int | None = None               # the location being worked on
+    seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects' last positions
+
+
+class SimulatedHuman(LeafSystem):
+    def __init__(self, scene: SceneIndex, grid: AssemblyGrid, placement: GridPlacement,
+                 shoulders: dict[str, np.ndarray], home_q: np.ndarray,
+                 resting_heights: dict[str, float], style: WorkingStyle, rules: AttributeRules,
+                 fits: Callable[[PartKind, ToolKind], bool], tool_hand: str = "left",
+                 fetch_all: bool = False, human_first: int = 2, rate_hz: float = 50.0):
+        super().__init__()
+        self._scene, self._grid, self._placement = scene, grid, placement
+        self._shoulder = {h: np.asarray(shoulders[h], float) for h in HANDS}
+        self._home_q = np.asarray(home_q, float)
+        self._rest = resting_heights
+        self._style, self._rules, self._fits = style, rules, fits
+        self.tool_hand = tool_hand
+        self.part_hand = "right" if tool_hand == "left" else "left"
+        self._fetch_all, self._first = fetch_all, human_first
+        self.refused: list[tuple[float, str, int]] = []      # (t, object, location)
+        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._robot = self.DeclareAbstractInputPort("robot_grasp", AbstractValue.Make((None, None)))
+        self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(HumanState()))
+        self._desired = self.DeclareDiscreteState(np.concatenate([self._home_q, np.zeros(6)]))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._update)
+        self.DeclareVectorOutputPort("desired_state", BasicVector(12),
+                                     lambda c, o: o.SetFromVector(c.get_discrete_state_vector().value()))
+        self.DeclareAbstractOutputPort("grasp", lambda: AbstractValue.Make((None, None)),
+                                       lambda c, o: o.set_value(c.get_abstract_state(self._state).get_value().held))
+
+    # ---------------------------------------------------------------- geometry
+
+    def idle(self, context) -> bool:
+        s: HumanState = context.get_abstract_state(self._state).get_value()
+        return s.index >= len(s.steps) and s.goal is None
+
+    def placed_by_me(self, context) -> tuple[int, ...]:
+        return context.get_abstract_state(self._state).get_value().placed
+
+    def _palm_for(self, object_position) -> np.ndarray:
+        return np.asarray(object_position, float) + HAND_HOLD_OFFSET
+
+    def _q_for(self, q: np.ndarray, hand: str, palm: np.ndarray) -> np.ndarray:
+        out = q.copy()
+        k = 3 * HANDS.index(hand)
+        out[k:k + 3] = palm - self._shoulder[hand]
+        return out
+
+    def _on_stack(self, poses, object_id: str) -> bool:
+        p = poses[self._scene.object_bodies[object_id]].translation()
+        return bool(np.linalg.norm(p[:2] - np.asarray(self._scene.slots[object_id][:2])) < 0.015)
+
+    # ---------------------------------------------------------------- plans
+
+    def _fetch(self, poses, hand: str, object_id: str) -> list[HumanStep]:
+        p = poses[self._scene.object_bodies[object_id]].translation()
+        palm = self._palm_for(p)
+        up = palm + [0, 0, LIFT]
+        return [HumanStep("move", hand, up), HumanStep("move", hand, palm),
+                HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, up)]
+
+    def _place(self, hand: str, object_id: str, position) -> list[HumanStep]:
+        palm = self._palm_for(position)
+        up = palm + [0, 0, LIFT]
+        return [HumanStep("move", hand, up), HumanStep("move", hand, palm),
+                HumanStep("release", hand, object_id=object_id), HumanStep("move", hand, up)]
+
+    def _placing(self, location: int, part: str, tool: str) -> list[HumanStep]:
+        x, y, _ = self._placement.cell_centre(self._grid, location)
+        part_z = self._rest[part]
+        on_top = part_z + (part_z - 0.001) + self._rest[tool] + 0.002
+        return (self._place(self.part_hand, part, (x, y, part_z + 0.001))
+                + self._place(self.tool_hand, tool, (x, y, on_top)))
+
+    def _home(self) -> list[HumanStep]:
+        return [HumanStep("move", h, self._home_q[3 * k:3 * k + 3] + self._shoulder[h])
+                for k, h in enumerate(HANDS)]
+
+    def choose_objects(self, poses, location: int) -> tuple[str, str] | None:
+        """A part the person's rules allow at ``location`` and its fastener, from the stack."""
+        parts = [k for k, o in sorted(self._scene.objects.items())
+                 if o.is_part and self._on_stack(poses, k) and self._rules.allows(self._grid, location, o.kind)]
+        for part in parts:
+            kind = self._scene.objects[part].kind
+            tools = [k for k, o in sorted(self._scene.objects.items())
+                     if o.is_tool and self._on_stack(poses, k) and self._fits(kind, o.kind)]
+            if tools:
+                return part, tools[0]
+        return None
+
+    # ---------------------------------------------------------------- running
+
+    def _update(self, context, state):
+        t = context.get_time()
+        s: HumanState = context.get_abstract_state(self._state).get_value()
+        if s.q is None:
+            s = replace(s, q=self._home_q.copy())
+        poses = self._poses.Eval(context)
+        if s.index >= len(s.steps):
+            s = self._decide(s, poses, context, t)
+        s = self._advance(s, t)
+        state.get_mutable_abstract_state(self._state).set_value(s)
+        q, v = (s.motion.sample(t) if s.motion is not None else (s.q, np.zeros(6)))
+        state.get_mutable_discrete_state().set_value(np.concatenate([q, v]))
+
+    def _decide(self, s: HumanState, poses, context, t: float) -> HumanState:
+        task: TaskState = self._task.Eval(context)
+        placed = tuple(dict.fromkeys(task.placed + s.placed))
+        hands_full = all(h is not None for h in s.held)
+        if s.goal is not None and hands_full:
+            part, tool = (s.held[HANDS.index(self.part_hand)], s.held[HANDS.index(self.tool_hand)])
+            steps = self._placing(s.goal, part, tool) + self._home()
+            return replace(s, steps=tuple(steps), index=0, placed=s.placed + (s.goal,), goal=None)
+        location = self._style.next_location(self._grid, placed)
+        if location is None:
+            return s
+        if self._fetch_all or len(placed) < self._first:
+            chosen = self.choose_objects(poses, location)
+            if chosen is None:
+                return s
+            part, tool = chosen
+            steps = self._fetch(poses, self.part_hand, part) + self._fetch(poses, self.tool_hand, tool)
+            return replace(s, steps=tuple(steps), index=0, goal=location)
+        offer, seen = self._offered(poses, context, dict(s.seen))
+        s = replace(s, seen=tuple(seen.items()))
+        if offer is None:
+            return s
+        object_id, position = offer
+        info = self._scene.objects[object_id]
+        hand = self.part_hand if info.is_part else self.tool_hand
+        if s.held[HANDS.index(hand)] is not None:
+            return s
+        if info.is_part and not self._rules.allows(self._grid, location, info.kind):
+            if not any(r[1] == object_id for r in self.refused):
+                self.refused.append((t, object_id, location))
+            return s
+        palm = self._palm_for(position)
+        approach = palm + [0.12, 0, 0]
+        steps = [HumanStep("move", hand, approach), HumanStep("move", hand, palm),
+                 HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, approach)]
+        return replace(s, steps=tuple(steps), index=0, goal=location)
+
+    def _offered(self, poses, context, seen: dict):
+        """An object a robot gripper holds still, out of the stack zone (and the updated
+        memory of where robot-held objects were at the last update)."""
+        offer, now = None, {}
+        for object_id in self._robot.Eval(context):
+            if object_id is None:
+                continue
+            pose = poses[self._scene.object_bodies[object_id]].translation()
+            now[object_id] = tuple(pose)
+            previous = seen.get(object_id)
+            if offer is None and previous is not None and pose[2] > 0.1 and pose[0] > 0.08 \
+                    and np.linalg.norm(pose - previous) < OFFER_SPEED / 50:
+                offer = (object_id, pose)
+        return offer, now
+
+    def _advance(self, s: HumanState, t: float) -> HumanState:
+        while s.index < len(s.steps):
+            step = s.steps[s.index]
+            k = HANDS.index(step.hand)
+            if step.kind == "move":
+                if s.motion is None:
+                    target = self._q_for(s.q, step.hand, step.target)
+                    s = replace(s, motion=Motion.timed(s.q, target, t, np.full(6, HAND_SPEED / 1.5),
+                                                       speed_fraction=1.0))
+                if t < s.motion.t1:
+                    return s
+                s = replace(s, q=s.motion.q1.copy(), motion=None, index=s.index + 1)
+            else:
+                held = list(s.held)
+                held[k] = step.object_id if step.kind == "grasp" else None
+                s = replace(s, held=tuple(held), index=s.index + 1)
+        return s

@@ -1,0 +1,76 @@
+"""One diagram, one Simulator: the robot picks a part with one arm and a fastener with
+the other, hands both to the person's hands, and the person places them at a cell."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tcirl_drake.learning.assistance import Assistance, Delivery
+from tcirl_drake.scenario import load_scenario
+from tcirl_drake.simulation import build_workcell, run
+from tcirl_drake.station import build_station
+from tcirl_drake.systems.arm_planner import ArmPlanner
+from tcirl_drake.systems.dual_arm_controller import DualArmController
+from tcirl_drake.systems.policy import PolicyCommand
+from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE
+from tcirl_drake.task import AssemblyGrid
+
+ROOT = Path(__file__).resolve().parents[1]
+GRID = AssemblyGrid(4, 3)
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(ROOT / "scenarios" / "paper_4x3.yaml")
+
+
+def _delivery(stock, object_id, arm, hand):
+    item = stock[object_id]
+    return Delivery(item.id, item.kind, arm, 0.0, hand, item.position)
+
+
+def test_one_handover_ends_with_the_part_in_its_cell(scenario):
+    stock = {i.id: i for i in scenario.workcell.stack_placement().stock(scenario.workcell.catalogue())}
+    command = PolicyCommand((), 11, Assistance(
+        11, _delivery(stock, "part_blue_square_1", "right", "right"),
+        _delivery(stock, "fastener_square_1", "left", "left")))
+    workcell = build_workcell(scenario, GRID, scenario.teaching.human, fixed_command=command,
+                              human_first=0)
+
+    def done(w):
+        h = w.human.GetMyContextFromRoot(w.context)
+        return 11 in w.human.placed_by_me(h) and w.human.idle(h) and 11 in w.task_state().placed
+
+    timing = run(workcell, done, max_time=60.0)
+    assert timing["simulated_s"] < 60.0, "the handover did not finish"
+    # From the plant's state alone: the part lies in cell 11, the fastener on it.
+    plant = workcell.station.plant
+    context = plant.GetMyContextFromRoot(workcell.context)
+    cell = np.array(scenario.workcell.grid_placement().cell_centre(GRID, 11))
+    half = scenario.workcell.cell_size / 2
+    part = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies["part_blue_square_1"]).translation()
+    tool = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies["fastener_square_1"]).translation()
+    assert np.all(np.abs(part[:2] - cell[:2]) < half) and part[2] < 0.02
+    assert np.linalg.norm(tool[:2] - part[:2]) < 0.01 and tool[2] > part[2] + 0.015
+    # Each object went from its arm to the hand the person uses for it.
+    assert [(o, g) for _, o, g in workcell.handovers] == [
+        ("part_blue_square_1", "human_right"), ("fastener_square_1", "human_left")]
+    assert [(o, a) for _, o, a, _ in workcell.controller.plans] == [
+        ("part_blue_square_1", "right"), ("fastener_square_1", "left")]
+    assert workcell.held == set()
+    assert workcell.task_state().tools == ((11, "fastener_square_1"),)
+
+
+def test_an_unreachable_delivery_is_reported_before_any_arm_moves(scenario):
+    station = build_station(scenario)
+    controller = DualArmController(station.plant, ArmPlanner(YUMI_POSE, seeds=3),
+                                   {"part_red_hex_1": GRASP_TCP_HEIGHT})
+    stock = {i.id: i for i in station.stock}
+    far = Delivery("part_red_hex_1", stock["part_red_hex_1"].kind, "left", 0.0, "right",
+                   (0.75, 0.0, 0.0))
+    steps = controller.plan_assistance(Assistance(0, far, far), np.zeros(18), 0.0)
+    assert steps == []
+    object_id, arm, reason = controller.failures[0]
+    assert (object_id, arm) == ("part_red_hex_1", "left")
+    assert "the left arm cannot reach" in reason and "the right arm cannot reach" in reason
