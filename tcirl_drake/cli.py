@@ -42,42 +42,24 @@ def learning_settings(scenario: Scenario) -> LearningSettings:
 
 
 def _cmd_run(args) -> int:
-    from tcirl_drake.learning.scripted import ScriptedPerson
-    from tcirl_drake.scripted_run import TrackerFaults, run_scripted
-
     scenario = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("out") / (scenario.name or Path(args.scenario).stem)
     out.mkdir(parents=True, exist_ok=True)
-    teacher, worker = scenario.teaching.human, scenario.collaboration_human
-    person = ScriptedPerson(teacher.style(), teacher.attribute_rules(), teacher.tool_hand,
-                            error_rate=teacher.error_rate)
-    collaborator = ScriptedPerson(worker.style(), worker.attribute_rules(), worker.tool_hand)
-    sensor = scenario.sensor
-    tracker = TrackerFaults(sensor.rate_hz, sensor.dropout_rate, sensor.misidentification_rate)
-    workcell = scenario.workcell
-    catalogue = workcell.catalogue()
     demo_grid = scenario.teaching.grid.grid()
     collab_grid = scenario.collaboration.grid.grid()
     print(f"Scenario {scenario.source}: teach on {demo_grid} x{scenario.teaching.demonstrations}, "
-          f"collaborate on {collab_grid}")
-    print("Teaching phase: scripted demonstrations with the scenario's tracker faults (no "
-          "physics yet: the simulated workcell will replace them; hand positions and "
-          "position noise need it)")
+          f"collaborate on {collab_grid}; output in {out}/")
     started = time.perf_counter()
-    run = run_scripted(person, demo_grid, collab_grid, catalogue,
-                       workcell.stack_placement().stock(catalogue), workcell.arm_homes(),
-                       scenario.teaching.demonstrations, learning_settings(scenario),
-                       scenario.collaboration.human_first_placements, out, tracker,
-                       scenario.random_seed, collaborator)
+    if args.scripted:
+        model, extended, record, log_paths, timing = _run_scripted(scenario, out)
+    else:
+        model, extended, record, log_paths, timing = _run_simulated(scenario, out, args)
     elapsed = time.perf_counter() - started
-    for path in run.log_paths:
-        print(f"  wrote {path}")
     print()
-    print(constraints_text(run.model))
+    print(constraints_text(model))
     print()
-    print(extension_text(run.extended))
+    print(extension_text(extended))
     print()
-    record = run.record
     print(f"Collaboration on {collab_grid}: the person placed "
           + ", ".join(collab_grid.label(k) for k in record.initial) + ", then the robot assisted:")
     print(table1_text(collab_grid, record.steps, record.final_placed))
@@ -86,20 +68,85 @@ def _cmd_run(args) -> int:
     counts = record.counts()
     print()
     print("Table III counts: " + counts_text(counts))
-    print(f"Wall time (teach + learn + extend + collaborate): {elapsed:.3f} s")
-    report = {"scenario": scenario.source, "model": model_json(run.model),
+    for phase, t in timing.items():
+        print(f"Timing, {phase}: {t}")
+    print(f"Wall time in all: {elapsed:.1f} s")
+    report = {"scenario": scenario.source, "mode": "scripted" if args.scripted else "simulated",
+              "model": model_json(model),
               "collaboration": {"grid": str(collab_grid), "initial": list(record.initial),
                                 "table1": table1_rows(collab_grid, record.steps),
                                 "final": list(record.final_placed),
                                 "stopped": record.stopped_reason,
                                 "counts": {k: list(v) for k, v in counts.items()}},
-              "demonstration_logs": [str(p) for p in run.log_paths],
-              "timing_s": {"total_wall": elapsed}}
+              "demonstration_logs": [str(p) for p in log_paths],
+              "timing": timing, "wall_s": elapsed}
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(plain(report), indent=2) + "\n")
         print(f"Report written to {args.json}")
     return 0
+
+
+def _run_scripted(scenario: Scenario, out: Path):
+    from tcirl_drake.learning.scripted import ScriptedPerson
+    from tcirl_drake.scripted_run import TrackerFaults, run_scripted
+
+    teacher, worker = scenario.teaching.human, scenario.collaboration_human
+    person = ScriptedPerson(teacher.style(), teacher.attribute_rules(), teacher.tool_hand,
+                            error_rate=teacher.error_rate)
+    collaborator = ScriptedPerson(worker.style(), worker.attribute_rules(), worker.tool_hand)
+    sensor = scenario.sensor
+    tracker = TrackerFaults(sensor.rate_hz, sensor.dropout_rate, sensor.misidentification_rate)
+    workcell = scenario.workcell
+    catalogue = workcell.catalogue()
+    print("Teaching phase: scripted demonstrations (no physics) with the scenario's tracker faults")
+    started = time.perf_counter()
+    run = run_scripted(person, scenario.teaching.grid.grid(), scenario.collaboration.grid.grid(),
+                       catalogue, workcell.stack_placement().stock(catalogue), workcell.arm_homes(),
+                       scenario.teaching.demonstrations, learning_settings(scenario),
+                       scenario.collaboration.human_first_placements, out, tracker,
+                       scenario.random_seed, collaborator)
+    for path in run.log_paths:
+        print(f"  wrote {path}")
+    timing = {"scripted run": f"{time.perf_counter() - started:.3f} s wall"}
+    return run.model, run.extended, run.record, run.log_paths, timing
+
+
+def _run_simulated(scenario: Scenario, out: Path, args):
+    from tcirl_drake.simulated_run import PhaseTiming, simulate_collaboration, simulate_teaching
+
+    catalogue = scenario.workcell.catalogue()
+    meshcat = None
+    if not args.no_meshcat:
+        from pydrake.geometry import Meshcat, MeshcatParams
+        from tcirl_drake.station import frame_workcell
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
+        frame_workcell(meshcat)
+        print(f"Meshcat (collaboration phase, live): {meshcat.web_url()}")
+    say = lambda text: print(text, flush=True)  # noqa: E731
+    say("Teaching phase (simulated):")
+    teaching = PhaseTiming()
+    logs, paths = simulate_teaching(scenario, out, say, teaching)
+    started = time.perf_counter()
+    logs = read_demonstration_logs(paths)   # learn from the files, as a user's logs would be
+    model = learn_task_model(logs, learning_settings(scenario), catalogue.part_kinds)
+    extended = extend_task_model(model, scenario.collaboration.grid.grid())
+    learn_s = time.perf_counter() - started
+    say(f"Learned and extended in {learn_s * 1e3:.0f} ms")
+    say("Collaboration phase (simulated):")
+    collaboration = PhaseTiming()
+    record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
+    for object_id, arm, reason in workcell.controller.failures:
+        say(f"  could not deliver {object_id}: {reason}")
+    if meshcat is not None:
+        replay = out / scenario.visualization.replay_file
+        replay.write_text(meshcat.StaticHtml())
+        say(f"Replay of the collaboration: {replay}")
+    timing = {phase: f"{t.wall_s:.1f} s wall, {t.simulated_s:.1f} s simulated, real-time factor "
+                     f"{t.real_time_factor:.2f}"
+              for phase, t in (("teaching", teaching), ("collaboration", collaboration))}
+    timing["learning"] = f"{learn_s * 1e3:.0f} ms"
+    return model, extended, record, paths, timing
 
 
 def _parse_after(text: str | None, grid: AssemblyGrid) -> list[int]:
@@ -206,6 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="scenario YAML file (see scenarios/README.md)")
     run.add_argument("--out", help="output folder (default out/<scenario name>)")
     run.add_argument("--json", help="also write the report as JSON to this file")
+    run.add_argument("--scripted", action="store_true",
+                     help="no physics: scripted demonstrations and collaboration (fast)")
+    run.add_argument("--no-meshcat", action="store_true", help="no live Meshcat and no replay file")
     run.set_defaults(func=_cmd_run)
     learn = sub.add_parser("learn", help="learn from your own demonstration logs")
     learn.add_argument("logs", nargs="+", help="demonstration logs (JSON Lines, see README)")

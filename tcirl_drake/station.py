@@ -162,15 +162,19 @@ def _add_grasp_constraints(plant: MultibodyPlant, stock: Stock) -> dict:
 
 
 def _hands_pass_through_objects(plant: MultibodyPlant, scene_graph: SceneGraph, stock: Stock) -> None:
-    """The simulated hands do not collide with the objects or with each other: a real
-    person's fingers find their way between parts and past the other hand; box-shaped
-    palms would knock things over. (What a hand holds still collides with everything.)"""
+    """The simulated hands do not collide with the objects, the robot or each other: a
+    real person's fingers find their way between parts and around the robot, and the
+    simulated person plans no such paths; box-shaped palms would knock things over or
+    push the gripper. (What a hand holds still collides with everything.)"""
     hands = GeometrySet([g for side in ("left", "right")
                          for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(f"{side}_hand"))])
     objects = GeometrySet([g for item in stock for g in plant.GetCollisionGeometriesForBody(
         plant.GetBodyByName(object_body_name(item.info), plant.GetModelInstanceByName(item.id)))])
+    robot = GeometrySet([g for b in plant.GetBodyIndices(plant.GetModelInstanceByName("yumi"))
+                         for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))])
     scene_graph.collision_filter_manager().Apply(
-        CollisionFilterDeclaration().ExcludeBetween(hands, objects).ExcludeWithin(hands))
+        CollisionFilterDeclaration().ExcludeBetween(hands, objects).ExcludeBetween(hands, robot)
+        .ExcludeWithin(hands))
 
 
 def _set_gains(plant: MultibodyPlant) -> None:

@@ -74,3 +74,33 @@ def test_an_unreachable_delivery_is_reported_before_any_arm_moves(scenario):
     object_id, arm, reason = controller.failures[0]
     assert (object_id, arm) == ("part_red_hex_1", "left")
     assert "the left arm cannot reach" in reason and "the right arm cannot reach" in reason
+
+
+def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
+    from dataclasses import replace
+    from tcirl_drake.learning.model import extend_task_model, learn_task_model
+    from tcirl_drake.scenario import RuleConfig
+    model = extend_task_model(learn_task_model(paper_logs, candidate_parts=catalogue.part_kinds), GRID)
+    # The person taught red above and blue below, but now wants the opposite.
+    contrary = replace(scenario.teaching.human, rules=[
+        RuleConfig({"colour": "blue"}, "upper_half"), RuleConfig({"colour": "red"}, "lower_half")])
+    workcell = build_workcell(scenario, GRID, contrary, model=model, human_first=1)
+
+    def done(w):
+        h = w.human.GetMyContextFromRoot(w.context)
+        return len(w.task_state().placed) >= 2 and w.human.idle(h) and w.controller.returned \
+            and not any(g.startswith("robot") for g, _ in w.held)
+
+    run(workcell, done, max_time=120.0)
+    state = workcell.task_state()
+    assert state.placed[:2] == (11, 10)
+    parts = dict(state.parts)
+    assert all(catalogue[parts[k]].kind.get("colour") == "red" for k in (11, 10))
+    (t, refused, location), = workcell.human.refused
+    assert location == 10 and catalogue[refused].kind.get("colour") == "blue"
+    assert [o for _, o, _ in workcell.controller.returned] == [refused]
+    plant = workcell.station.plant
+    context = plant.GetMyContextFromRoot(workcell.context)
+    slot = np.array(workcell.station.stock.item(refused).position)
+    where = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies[refused]).translation()
+    assert np.linalg.norm(where[:2] - slot[:2]) < 0.01      # back on its stack slot

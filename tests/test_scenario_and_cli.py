@@ -62,7 +62,8 @@ def test_missing_scenario_file(tmp_path):
 
 def test_run_prints_table_1_and_writes_json(tmp_path, capsys):
     report = tmp_path / "report.json"
-    assert main(["run", str(PAPER), "--out", str(tmp_path / "out"), "--json", str(report)]) == 0
+    assert main(["run", str(PAPER), "--scripted", "--out", str(tmp_path / "out"),
+                 "--json", str(report)]) == 0
     text = capsys.readouterr().out
     assert "[10, \"000000000011\"]     9 (1, 4)" in text
     assert "predictions 10/10  picks 20/20  handovers 20/20" in text
@@ -72,7 +73,7 @@ def test_run_prints_table_1_and_writes_json(tmp_path, capsys):
 
 
 def test_learn_from_logs_written_by_a_run(tmp_path, capsys):
-    main(["run", str(PAPER), "--out", str(tmp_path)])
+    main(["run", str(PAPER), "--scripted", "--out", str(tmp_path)])
     capsys.readouterr()
     logs = sorted(str(p) for p in tmp_path.glob("demonstration_*.jsonl"))
     assert main(["learn", *logs, "--extend", "4x3", "--after", "11,10"]) == 0

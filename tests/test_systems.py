@@ -178,3 +178,71 @@ def test_estimator_attaches_a_fastener_put_on_later(scene):
     simulator.AdvanceTo(1.5)
     assert estimator.GetOutputPort("task_state").Eval(context).tools == ((11, "fastener_hex_2"),)
     assert estimator.GetOutputPort("placements").Eval(context)[0].tool == "fastener_hex_2"
+
+
+from tcirl_drake.learning.scripted import same_shape_tool
+from tcirl_drake.systems.simulated_human import SimulatedHuman
+from tcirl_drake.task.rules import paper_rules
+from tcirl_drake.task.style import WorkingStyle
+
+SHOULDERS = {"left": np.array([0.7, -0.2, 0.3]), "right": np.array([0.7, 0.2, 0.3])}
+HOME = np.array([-0.25, 0.0, -0.1, -0.25, 0.0, -0.1])
+
+
+def _human(scene, style, tool_hand="left", fetch_all=True):
+    return SimulatedHuman(scene, GRID, PLACEMENT, SHOULDERS, HOME, _rest(scene), style,
+                          paper_rules(), same_shape_tool, tool_hand, fetch_all=fetch_all)
+
+
+def _one_decision(human, scene, task):
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    human.GetInputPort("body_poses").FixValue(context, _poses(scene))
+    human.GetInputPort("robot_grasp").FixValue(context, (None, None))
+    human.GetInputPort("task_state").FixValue(context, task)
+    simulator.AdvanceTo(0.001)                      # the update at t = 0
+    return context.get_abstract_state(0).get_value()
+
+
+@pytest.mark.parametrize("style, placed, expected", [
+    (WorkingStyle(), (), 11),
+    (WorkingStyle(), (11, 10, 9), 8),
+    (WorkingStyle("rows", "far_to_near", "left_to_right"), (0,), 1),
+    (WorkingStyle("columns", "near_to_far", "right_to_left"), (11,), 8),
+    (WorkingStyle("rows", "near_to_far", "right_to_left", snake=True), (11, 10, 9), 6),
+])
+def test_human_works_where_its_own_style_says(scene, style, placed, expected):
+    human = _human(scene, style, tool_hand="right")
+    s = _one_decision(human, scene, TaskState(placed))
+    assert s.goal == expected
+    grasps = [(step.hand, step.object_id) for step in s.steps if step.kind == "grasp"]
+    (part_hand, part), (tool_hand, tool) = grasps
+    assert (part_hand, tool_hand) == ("left", "right")           # parts left, tools right
+    kind = scene.objects[part].kind
+    assert paper_rules().allows(GRID, expected, kind)             # its colour rule
+    assert scene.objects[tool].kind.type == kind.get("shape")    # the fitting fastener
+
+
+def test_human_waits_for_the_robot_after_its_first_placements(scene):
+    human = _human(scene, WorkingStyle(), fetch_all=False)
+    assert _one_decision(human, scene, TaskState((11, 10))).steps == ()   # nothing offered yet
+
+
+def test_a_hand_passing_an_object_held_out_is_not_holding_it(scene):
+    sensor = HandTrackingSensor(scene, rate_hz=100, resting_heights=_rest(scene))
+    simulator = Simulator(sensor)
+    context = simulator.get_mutable_context()
+    offered = (0.24, 0.16, 0.15)                       # still, lifted: in a gripper
+    for k in range(40):                                # the right palm sweeps past it
+        palm = (0.40 - 0.01 * k, 0.16, 0.155)
+        sensor.get_input_port(0).FixValue(context, _poses(
+            scene, hands=((0.5, -0.2, 0.2), palm), moved={"part_red_hex_1": offered}))
+        simulator.AdvanceTo(0.01 * (k + 1))
+        assert sensor.GetOutputPort("held_objects").Eval(context)[1] is None
+    for k in range(40):                                # now it moves with the palm
+        palm = (0.16 + 0.01 * k, 0.16, 0.155)
+        obj = (palm[0] - 0.08, palm[1], palm[2] - 0.005)
+        sensor.get_input_port(0).FixValue(context, _poses(
+            scene, hands=((0.5, -0.2, 0.2), palm), moved={"part_red_hex_1": obj}))
+        simulator.AdvanceTo(0.4 + 0.01 * (k + 1))
+    assert sensor.GetOutputPort("held_objects").Eval(context)[1] == "part_red_hex_1"

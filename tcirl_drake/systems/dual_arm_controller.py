@@ -38,9 +38,11 @@ LET_GO_DELAY = 0.4
 
 
 def handover_point(hand: str) -> tuple[float, float, float]:
-    """Where the robot presents an object for the person's ``hand`` (the person's right
-    is +y), above the middle of the desk."""
-    return (0.16, 0.13 if hand == "right" else -0.13, 0.16)
+    """Where the robot presents an object (TCP position) for the person's ``hand`` (the
+    person's right is +y): in front of that hand, beside the grid and out of the reach
+    the person uses for the stack, so a hand fetching from the stack never stops next to
+    an object held out (the tracker could not tell that from taking it)."""
+    return (0.24, 0.16 if hand == "right" else -0.16, 0.17)
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,7 @@ class Step:
     object_id: str = ""
     fingers: float = FINGERS_OPEN
     duration: float = 0.0          # pause
+    back: tuple = ()               # (q above the slot, q at the slot): to put the object back
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,7 @@ class ControllerState:
     index: int = 0
     motion: Motion | None = None
     since: float | None = None                     # when a pause began
+    returning: bool = False                        # putting an object back after an abort
     held: tuple[str | None, str | None] = (None, None)
     fingers: tuple[float, float] = (FINGERS_OPEN, FINGERS_OPEN)
     q: np.ndarray | None = None                    # current target (planner order)
@@ -89,6 +93,7 @@ class DualArmController(LeafSystem):
                                     for k in sorted(by_start)])
         self.failures: list[tuple[str, str, str]] = []
         self.plans: list[tuple[float, str, str, str]] = []   # (t, object, arm, hand)
+        self.returned: list[tuple[float, str, str]] = []     # (t, object, arm) put back
         self._command = self.DeclareAbstractInputPort(
             "command", AbstractValue.Make(PolicyCommand((), None)))
         self._robot_state = self.DeclareVectorInputPort("robot_state", 36)
@@ -142,9 +147,12 @@ class DualArmController(LeafSystem):
                          f"the handover pose for {what}").q
         home = q.copy()
         self.plans.append((t, what, arm, delivery.hand))
-        return [Step("move", arm, above), Step("move", arm, at),
-                Step("grasp", arm, at, what, FINGERS_HOLD), Step("move", arm, above, what, FINGERS_HOLD),
-                Step("move", arm, handover, what, FINGERS_HOLD), Step("wait_taken", arm, handover, what),
+        back = (above, at)
+        return [Step("move", arm, above, back=back), Step("move", arm, at, back=back),
+                Step("grasp", arm, at, what, FINGERS_HOLD, back=back),
+                Step("move", arm, above, what, FINGERS_HOLD, back=back),
+                Step("move", arm, handover, what, FINGERS_HOLD, back=back),
+                Step("wait_taken", arm, handover, what, back=back),
                 Step("pause", arm, handover, what, duration=LET_GO_DELAY),
                 Step("release", arm, handover, what), Step("move", arm, home)]
 
@@ -156,6 +164,12 @@ class DualArmController(LeafSystem):
         if s.q is None:
             s = replace(s, q=self._measured_q(context))
         command: PolicyCommand = self._command.Eval(context)
+        busy = s.index < len(s.steps)
+        if busy and not s.returning and command.placed != s.handled and \
+                s.steps[s.index].kind not in ("pause", "release"):
+            s = self._abort(s, t)
+        elif not busy and s.returning:
+            s = replace(s, returning=False, handled=None)
         if s.index >= len(s.steps) and command.placed != s.handled and \
                 isinstance(command.outcome, Assistance):
             steps = self.plan_assistance(command.outcome, s.q, t)
@@ -170,6 +184,22 @@ class DualArmController(LeafSystem):
             q[self._finger_q[arm]] = s.fingers[k]
             v[self._finger_q[arm]] = 0.0
         state.get_mutable_discrete_state().set_value(np.concatenate([q[self._act_q], v[self._act_q]]))
+
+    def _abort(self, s: ControllerState, t: float) -> ControllerState:
+        """The observed state moved on during a delivery (the person did something else):
+        put back what the gripper holds, go home, and plan afresh."""
+        step = s.steps[s.index]
+        arm = step.arm
+        held = s.held[ARMS.index(arm)]
+        home = next((x.q for x in reversed(s.steps) if x.kind == "move" and not x.back), s.q)
+        steps = []
+        if held is not None and step.back:
+            above, at = step.back
+            self.returned.append((t, held, arm))
+            steps = [Step("move", arm, above, held, FINGERS_HOLD), Step("move", arm, at, held, FINGERS_HOLD),
+                     Step("release", arm, at, held), Step("move", arm, above)]
+        steps.append(Step("move", arm, home))
+        return replace(s, steps=tuple(steps), index=0, motion=None, since=None, returning=True)
 
     def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
         while s.index < len(s.steps):

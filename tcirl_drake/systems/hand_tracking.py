@@ -2,8 +2,9 @@
 
 Input ``body_poses`` (the plant's body poses). At ``rate_hz`` it measures each hand's
 position (plus Gaussian noise) and decides from geometry which object each hand holds:
-the nearest object whose centre is within ``grasp_radius`` of the palm and that is lifted
-clear of the desk (a held object moves with the hand; one lying on the desk does not).
+the nearest object whose centre is within ``GRASP_RADIUS`` of the palm, that is lifted
+clear of the desk, and that moved with the hand over the last ``CO_MOTION_S`` (a hand
+passing an object the robot holds out is not holding it).
 Faults as the scenario sets them: a frame is dropped with probability ``dropout``; a held
 object is reported as another object with probability ``misidentification``.
 
@@ -25,6 +26,8 @@ from tcirl_drake.systems.scene import SceneIndex
 
 GRASP_RADIUS = 0.10          # palm centre to held object centre (m); a hand holds at 8 cm
 LIFT_CLEARANCE = 0.01        # an object this far above its resting height is off the desk
+CO_MOTION_S = 0.2            # window over which a held object must move with the hand
+CO_MOTION_M = 0.01           # how far their displacements may differ over that window
 
 
 class HandTrackingSensor(LeafSystem):
@@ -42,34 +45,48 @@ class HandTrackingSensor(LeafSystem):
             "body_poses", AbstractValue.Make([RigidTransform()]))
         self._state = self.DeclareDiscreteState(6)
         self._held = self.DeclareAbstractState(AbstractValue.Make((None, None)))
+        self._window = max(1, int(round(CO_MOTION_S * rate_hz)))
+        self._history = self.DeclareAbstractState(AbstractValue.Make(()))   # past position frames
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._frame)
         self.DeclareVectorOutputPort("hand_positions", BasicVector(6), self._output_positions)
         self.DeclareAbstractOutputPort("held_objects", lambda: AbstractValue.Make((None, None)),
                                        self._output_held)
 
-    def held_by_geometry(self, poses) -> tuple[str | None, str | None]:
-        """The object each hand holds, decided from the poses alone (no noise)."""
+    def positions(self, poses) -> dict:
+        """Where the hands and the objects are: {"left": xyz, "right": xyz, id: xyz, ...}."""
+        out = {side: poses[body].translation().copy() for side, body in self._scene.hand_bodies.items()}
+        out.update({k: poses[b].translation().copy() for k, b in self._scene.object_bodies.items()})
+        return out
+
+    def held_by_geometry(self, now: dict, before: dict | None = None) -> tuple[str | None, str | None]:
+        """The object each hand holds, from positions alone (no noise): near the palm,
+        lifted, and (given the positions ``before``) moving with the hand."""
         out = []
         for side in ("left", "right"):
-            palm = poses[self._scene.hand_bodies[side]].translation()
+            palm = now[side]
             best, best_d = None, GRASP_RADIUS
-            for object_id, body in self._scene.object_bodies.items():
-                p = poses[body].translation()
+            for object_id in self._scene.object_bodies:
+                p = now[object_id]
                 d = float(np.linalg.norm(p - palm))
-                if d < best_d and p[2] > self._rest[object_id] + LIFT_CLEARANCE:
-                    best, best_d = object_id, d
+                if d >= best_d or p[2] <= self._rest[object_id] + LIFT_CLEARANCE:
+                    continue
+                if before is not None and np.linalg.norm(
+                        (p - before[object_id]) - (palm - before[side])) > CO_MOTION_M:
+                    continue
+                best, best_d = object_id, d
             out.append(best)
         return out[0], out[1]
 
     def _frame(self, context, state):
+        now = self.positions(self._poses.Eval(context))
+        history = (context.get_abstract_state(self._history).get_value() + (now,))[-self._window - 1:]
+        state.get_mutable_abstract_state(self._history).set_value(history)
         if self._dropout and self._rng.random() < self._dropout:
             return                                   # the tracker lost this frame
-        poses = self._poses.Eval(context)
-        positions = np.concatenate([poses[self._scene.hand_bodies[s]].translation()
-                                    for s in ("left", "right")])
+        positions = np.concatenate([now["left"], now["right"]])
         if self._noise:
             positions = positions + self._rng.normal(0.0, self._noise, 6)
-        held = list(self.held_by_geometry(poses))
+        held = list(self.held_by_geometry(now, history[0]))
         for k, object_id in enumerate(held):
             if object_id is not None and self._misid and self._rng.random() < self._misid:
                 held[k] = self._ids[self._rng.integers(len(self._ids))]

@@ -14,7 +14,8 @@ Its decisions come from its scenario style, never from the learned model:
 - afterwards it waits for the robot to hold an object out at a handover pose and takes it
   with the hand it uses for that kind of object; with part and fastener in hand it places
   them (the fastener on the part) where *it* wants to work next. A part that does not
-  fit there is refused (left in the gripper, and listed in ``refused``).
+  fit there is refused (left in the gripper, listed in ``refused``) and the person fetches
+  a fitting part and fastener from the stack instead.
 """
 
 from __future__ import annotations
@@ -41,6 +42,10 @@ HANDS = ("left", "right")
 # below the palm's centre; see tcirl_drake.station.grasp_offset.
 HAND_HOLD_OFFSET = np.array([0.08, 0.0, 0.005])   # palm minus held object (world frame)
 LIFT = 0.10
+# Long moves rise to this palm height first, cross, and come down, as people lift their
+# hands over the work (and over what the robot holds out) instead of sweeping through it.
+TRAVEL_HEIGHT = 0.30
+TRAVEL_FROM = 0.12                # horizontal distance (m) above which a move travels
 HAND_SPEED = 0.5                  # m/s, peak, per slide axis
 OFFER_SPEED = 0.01                # a robot-held object slower than this is being offered
 
@@ -195,9 +200,15 @@ class SimulatedHuman(LeafSystem):
         if s.held[HANDS.index(hand)] is not None:
             return s
         if info.is_part and not self._rules.allows(self._grid, location, info.kind):
+            # Not what this person wants here: leave it in the gripper and fetch their own.
             if not any(r[1] == object_id for r in self.refused):
                 self.refused.append((t, object_id, location))
-            return s
+            chosen = self.choose_objects(poses, location)
+            if chosen is None:
+                return s
+            part, tool = chosen
+            steps = self._fetch(poses, self.part_hand, part) + self._fetch(poses, self.tool_hand, tool)
+            return replace(s, steps=tuple(steps), index=0, goal=location)
         palm = self._palm_for(position)
         approach = palm + [0.12, 0, 0]
         steps = [HumanStep("move", hand, approach), HumanStep("move", hand, palm),
@@ -219,11 +230,31 @@ class SimulatedHuman(LeafSystem):
                 offer = (object_id, pose)
         return offer, now
 
+    def _palm(self, q: np.ndarray, hand: str) -> np.ndarray:
+        k = 3 * HANDS.index(hand)
+        return q[k:k + 3] + self._shoulder[hand]
+
+    def _needs_travel(self, q: np.ndarray, step: HumanStep) -> bool:
+        start = self._palm(q, step.hand)
+        return (np.linalg.norm(step.target[:2] - start[:2]) > TRAVEL_FROM
+                and min(start[2], step.target[2]) < TRAVEL_HEIGHT - 1e-6)
+
+    def _expand_travel(self, s: HumanState, step: HumanStep) -> HumanState:
+        start = self._palm(s.q, step.hand)
+        up = np.array([start[0], start[1], TRAVEL_HEIGHT])
+        over = np.array([step.target[0], step.target[1], TRAVEL_HEIGHT])
+        legs = tuple(HumanStep("move", step.hand, p, step.object_id) for p in (up, over)) + (step,)
+        steps = s.steps[:s.index] + legs + s.steps[s.index + 1:]
+        return replace(s, steps=steps)
+
     def _advance(self, s: HumanState, t: float) -> HumanState:
         while s.index < len(s.steps):
             step = s.steps[s.index]
             k = HANDS.index(step.hand)
             if step.kind == "move":
+                if s.motion is None and self._needs_travel(s.q, step):
+                    s = self._expand_travel(s, step)
+                    step = s.steps[s.index]
                 if s.motion is None:
                     target = self._q_for(s.q, step.hand, step.target)
                     s = replace(s, motion=Motion.timed(s.q, target, t, np.full(6, HAND_SPEED / 1.5),

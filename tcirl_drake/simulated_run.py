@@ -1,0 +1,158 @@
+"""The main job in simulation: teach, learn, extend, collaborate (issue 5's loop).
+
+1. Teaching: for each demonstration a fresh workcell; the simulated person fills the small
+   grid in their style while the robot stands by; the hand-tracking sensor's samples and
+   the estimator's placements become a demonstration log, written to the output folder.
+2. Learning from those logs only (never from the scenario's ground truth), and extension
+   to the collaboration grid without retraining.
+3. Collaboration: a fresh workcell with the policy; the person makes their first
+   placements, then the robot assists step by step until the grid is full, the stock
+   cannot serve the next step, or the time limit is reached.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from tcirl_drake.learning.assistance import Assistance, NoAssistance
+from tcirl_drake.learning.demo_log import DemonstrationLog, write_demonstration_log
+from tcirl_drake.learning.model import END, ExtendedTaskModel
+from tcirl_drake.learning.scripted import same_shape_tool
+from tcirl_drake.scenario import Scenario
+from tcirl_drake.scripted_run import AssistStep, CollaborationRecord
+from tcirl_drake.simulation import Workcell, build_workcell, run
+
+SECONDS_PER_PLACEMENT = 45.0      # simulated-time budget per placement before giving up
+
+
+@dataclass
+class PhaseTiming:
+    wall_s: float = 0.0
+    simulated_s: float = 0.0
+
+    def add(self, timing: dict) -> None:
+        self.wall_s += timing["wall_s"]
+        self.simulated_s += timing["simulated_s"]
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.simulated_s / self.wall_s if self.wall_s else float("nan")
+
+
+def _human_done(workcell: Workcell, n: int) -> bool:
+    context = workcell.human.GetMyContextFromRoot(workcell.context)
+    return len(workcell.task_state().placed) >= n and workcell.human.idle(context)
+
+
+def simulate_teaching(scenario: Scenario, output_dir: Path, progress: Callable[[str], None],
+                      timing: PhaseTiming) -> tuple[list[DemonstrationLog], list[Path]]:
+    grid = scenario.teaching.grid.grid()
+    catalogue = scenario.workcell.catalogue()
+    logs, paths = [], []
+    for k in range(scenario.teaching.demonstrations):
+        workcell = build_workcell(scenario, grid, scenario.teaching.human, fetch_all=True)
+        timing.add(run(workcell, lambda w: _human_done(w, grid.n), grid.n * SECONDS_PER_PLACEMENT,
+                       progress=_placement_progress(progress, f"demonstration {k + 1}", grid.n)))
+        placements = list(workcell.estimator.GetOutputPort("placements").Eval(
+            workcell.estimator.GetMyContextFromRoot(workcell.context)))
+        log = DemonstrationLog(grid, scenario.sensor.rate_hz, catalogue,
+                               list(workcell.sensor.samples), placements,
+                               source=f"simulated demonstration {k + 1}")
+        path = write_demonstration_log(log, output_dir / f"demonstration_{k + 1}.jsonl")
+        logs.append(log)
+        paths.append(path)
+        progress(f"demonstration {k + 1}: {len(placements)} placements "
+                 f"({', '.join(map(str, log.placement_sequence))}), {len(log.samples)} "
+                 f"tracker frames -> {path}")
+    return logs, paths
+
+
+def _placement_progress(progress, label: str, total: int):
+    seen = {"placed": -1}
+
+    def report(workcell: Workcell) -> None:
+        placed = len(workcell.task_state().placed)
+        if placed != seen["placed"]:
+            seen["placed"] = placed
+            progress(f"  {label}: t = {workcell.context.get_time():6.1f} s simulated, "
+                     f"placement {placed} of {total}")
+    return report
+
+
+@dataclass
+class _Observer:
+    """Builds Table I rows while the collaboration runs: one row per state the robot
+    assisted from, closed when the person's next placement is observed."""
+
+    workcell: Workcell
+    record: CollaborationRecord
+    open_step: AssistStep | None = None
+    commands: dict = field(default_factory=dict)
+
+    def __call__(self, workcell: Workcell) -> None:
+        policy = workcell.policy
+        command = policy.GetOutputPort("command").Eval(policy.GetMyContextFromRoot(workcell.context))
+        placed = workcell.task_state().placed
+        if self.open_step is not None and len(placed) > len(self.open_step.placed_before):
+            self._close(placed)
+        if command.prediction is not None and command.placed == placed and \
+                placed not in self.commands:
+            self.commands[placed] = command
+            if command.prediction != END:
+                self.open_step = AssistStep(placed, command.prediction, None, command.outcome)
+                self.record.steps.append(self.open_step)
+            if isinstance(command.outcome, NoAssistance):
+                self.record.stopped_reason = command.outcome.reason
+
+    def _close(self, placed) -> None:
+        step = self.open_step
+        step.wanted = placed[len(step.placed_before)]
+        parts = dict(self.workcell.task_state().parts)
+        if isinstance(step.outcome, Assistance):
+            offered = step.outcome
+            handed = {o: g for _, o, g in self.workcell.handovers}
+            person = self.workcell.human
+            part_taken = offered.part.object_id in handed
+            step.part_correct = part_taken and parts.get(step.wanted) == offered.part.object_id
+            step.tool_correct = offered.tool.object_id in handed and same_shape_tool(
+                offered.part.kind, offered.tool.kind)
+            step.part_hand_correct = handed.get(offered.part.object_id) == f"human_{person.part_hand}"
+            step.tool_hand_correct = handed.get(offered.tool.object_id) == f"human_{person.tool_hand}"
+        self.open_step = None
+
+
+def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
+                           progress: Callable[[str], None], timing: PhaseTiming,
+                           meshcat=None) -> tuple[CollaborationRecord, Workcell]:
+    grid = extended.grid
+    first = scenario.collaboration.human_first_placements
+    workcell = build_workcell(scenario, grid, scenario.collaboration_human, model=extended,
+                              human_first=first, meshcat=meshcat)
+    record = CollaborationRecord(grid, ())
+    observer = _Observer(workcell, record)
+    report = _placement_progress(progress, "collaboration", grid.n)
+
+    def watch(w: Workcell) -> None:
+        observer(w)
+        report(w)
+
+    def finished(w: Workcell) -> bool:
+        return _human_done(w, grid.n) or record.stopped_reason is not None and w.human.idle(
+            w.human.GetMyContextFromRoot(w.context))
+
+    if meshcat is not None:
+        meshcat.StartRecording(set_visualizations_while_recording=False)
+    timing.add(run(workcell, finished, grid.n * SECONDS_PER_PLACEMENT, chunk=0.05, progress=watch))
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    placed = workcell.task_state().placed
+    record.initial = tuple(placed[:first])
+    record.final_placed = tuple(placed)
+    if len(placed) < grid.n and record.stopped_reason is None:
+        record.stopped_reason = (f"the time limit of {grid.n * SECONDS_PER_PLACEMENT:.0f} s "
+                                 f"simulated was reached with {len(placed)} of {grid.n} placed")
+    return record, workcell
