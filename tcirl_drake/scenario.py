@@ -134,7 +134,7 @@ class WorkcellConfig:
 
 @dataclass
 class SimulationConfig:
-    time_step: float = 0.002
+    time_step: float = 0.005
     discrete_contact_approximation: str = "sap"
 
 

@@ -53,7 +53,8 @@ def simulate_teaching(scenario: Scenario, output_dir: Path, progress: Callable[[
     catalogue = scenario.workcell.catalogue()
     logs, paths = [], []
     for k in range(scenario.teaching.demonstrations):
-        workcell = build_workcell(scenario, grid, scenario.teaching.human, fetch_all=True)
+        workcell = build_workcell(scenario, grid, scenario.teaching.human, fetch_all=True,
+                                  variety=k)
         timing.add(run(workcell, lambda w: _human_done(w, grid.n), grid.n * SECONDS_PER_PLACEMENT,
                        progress=_placement_progress(progress, f"demonstration {k + 1}", grid.n)))
         placements = list(workcell.estimator.GetOutputPort("placements").Eval(

@@ -60,7 +60,8 @@ class Workcell:
 
 def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *,
                    model: ExtendedTaskModel | None = None, fixed_command: PolicyCommand | None = None,
-                   fetch_all: bool = False, human_first: int = 2, meshcat=None) -> Workcell:
+                   fetch_all: bool = False, human_first: int = 2, meshcat=None,
+                   variety: int = 0) -> Workcell:
     """The collaboration (a policy from ``model``, or ``fixed_command``) or, with
     ``fetch_all`` and neither, the teaching phase, where the robot stands by."""
     parts = {}
@@ -84,7 +85,7 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         person = builder.AddSystem(SimulatedHuman(
             scene, grid, scenario.workcell.grid_placement(), shoulders, home, rest,
             human.style(), human.attribute_rules(), same_shape_tool, human.tool_hand,
-            fetch_all=fetch_all, human_first=human_first))
+            fetch_all=fetch_all, human_first=human_first, variety=variety))
         poses = plant.get_body_poses_output_port()
         for system in (sensor, estimator, person):
             builder.Connect(poses, system.GetInputPort("body_poses"))

@@ -53,11 +53,12 @@ def test_sensor_reports_the_object_lifted_in_each_hand(scene):
     sensor = HandTrackingSensor(scene, rate_hz=100, resting_heights=_rest(scene))
     poses = _poses(scene, moved={"part_red_hex_1": (0.5, 0.2, 0.17),      # under the right palm
                                  "fastener_hex_1": (0.5, -0.2, 0.175)})   # under the left palm
-    _, context = _run(sensor, poses, 0.1)
+    _, context = _run(sensor, poses, 0.3)
     assert sensor.GetOutputPort("held_objects").Eval(context) == ("fastener_hex_1", "part_red_hex_1")
     np.testing.assert_allclose(sensor.GetOutputPort("hand_positions").Eval(context),
                                [0.5, -0.2, 0.2, 0.5, 0.2, 0.2])
-    assert len(sensor.samples) == 10 and sensor.samples[-1].right == "part_red_hex_1"  # t = 0 .. 0.09
+    assert len(sensor.samples) == 30 and sensor.samples[-1].right == "part_red_hex_1"  # t = 0 .. 0.29
+    assert sensor.samples[0].right is None       # before a 0.2 s window has been seen
 
 
 def test_an_object_on_the_desk_near_a_hand_is_not_held(scene):
@@ -246,3 +247,14 @@ def test_a_hand_passing_an_object_held_out_is_not_holding_it(scene):
             scene, hands=((0.5, -0.2, 0.2), palm), moved={"part_red_hex_1": obj}))
         simulator.AdvanceTo(0.4 + 0.01 * (k + 1))
     assert sensor.GetOutputPort("held_objects").Eval(context)[1] == "part_red_hex_1"
+
+
+def test_human_varies_the_kinds_it_picks_between_demonstrations(scene):
+    shapes = set()
+    for variety in range(3):
+        human = SimulatedHuman(scene, GRID, PLACEMENT, SHOULDERS, HOME, _rest(scene), WorkingStyle(),
+                               paper_rules(), same_shape_tool, "left", fetch_all=True, variety=variety)
+        s = _one_decision(human, scene, TaskState())
+        part = next(step.object_id for step in s.steps if step.kind == "grasp")
+        shapes.add(scene.objects[part].kind.get("shape"))
+    assert shapes == {"square", "hex", "crisscross"}

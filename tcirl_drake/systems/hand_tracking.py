@@ -46,17 +46,17 @@ class HandTrackingSensor(LeafSystem):
         self._state = self.DeclareDiscreteState(6)
         self._held = self.DeclareAbstractState(AbstractValue.Make((None, None)))
         self._window = max(1, int(round(CO_MOTION_S * rate_hz)))
-        self._history = self.DeclareAbstractState(AbstractValue.Make(()))   # past position frames
+        # Positions of the hands and objects over the window, oldest first, as one vector
+        # (a discrete state is copied cheaply; Python objects in abstract state are not).
+        self._names = ["left", "right"] + sorted(scene.object_bodies)
+        self._bodies = np.array([scene.hand_bodies["left"], scene.hand_bodies["right"]]
+                                + [scene.object_bodies[k] for k in self._names[2:]])
+        self._history = self.DeclareDiscreteState(np.full((self._window + 1) * len(self._names) * 3,
+                                                          np.nan))
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._frame)
         self.DeclareVectorOutputPort("hand_positions", BasicVector(6), self._output_positions)
         self.DeclareAbstractOutputPort("held_objects", lambda: AbstractValue.Make((None, None)),
                                        self._output_held)
-
-    def positions(self, poses) -> dict:
-        """Where the hands and the objects are: {"left": xyz, "right": xyz, id: xyz, ...}."""
-        out = {side: poses[body].translation().copy() for side, body in self._scene.hand_bodies.items()}
-        out.update({k: poses[b].translation().copy() for k, b in self._scene.object_bodies.items()})
-        return out
 
     def held_by_geometry(self, now: dict, before: dict | None = None) -> tuple[str | None, str | None]:
         """The object each hand holds, from positions alone (no noise): near the palm,
@@ -78,25 +78,31 @@ class HandTrackingSensor(LeafSystem):
         return out[0], out[1]
 
     def _frame(self, context, state):
-        now = self.positions(self._poses.Eval(context))
-        history = (context.get_abstract_state(self._history).get_value() + (now,))[-self._window - 1:]
-        state.get_mutable_abstract_state(self._history).set_value(history)
+        poses = self._poses.Eval(context)
+        frame = np.array([poses[b].translation() for b in self._bodies])       # [body, xyz]
+        history = context.get_discrete_state(self._history).value().reshape(
+            self._window + 1, len(self._names), 3)
+        history = np.concatenate([history[1:], frame[None]])
+        state.get_mutable_discrete_state(self._history).set_value(history.ravel())
         if self._dropout and self._rng.random() < self._dropout:
             return                                   # the tracker lost this frame
+        now = dict(zip(self._names, frame))
         positions = np.concatenate([now["left"], now["right"]])
         if self._noise:
             positions = positions + self._rng.normal(0.0, self._noise, 6)
-        held = list(self.held_by_geometry(now, history[0]))
+        # Until a whole window has been seen, nothing can be shown to move with a hand.
+        held = [None, None] if not np.all(np.isfinite(history[0])) else \
+            list(self.held_by_geometry(now, dict(zip(self._names, history[0]))))
         for k, object_id in enumerate(held):
             if object_id is not None and self._misid and self._rng.random() < self._misid:
                 held[k] = self._ids[self._rng.integers(len(self._ids))]
-        state.get_mutable_discrete_state().set_value(positions)
+        state.get_mutable_discrete_state(0).set_value(positions)
         state.get_mutable_abstract_state(self._held).set_value(tuple(held))
         self.samples.append(HandSample(round(context.get_time(), 6), held[0], held[1],
                                        tuple(map(float, positions[:3])), tuple(map(float, positions[3:]))))
 
     def _output_positions(self, context, output):
-        output.SetFromVector(context.get_discrete_state_vector().value())
+        output.SetFromVector(context.get_discrete_state(0).value())
 
     def _output_held(self, context, output):
         output.set_value(context.get_abstract_state(self._held).get_value())

@@ -75,7 +75,8 @@ class SimulatedHuman(LeafSystem):
                  shoulders: dict[str, np.ndarray], home_q: np.ndarray,
                  resting_heights: dict[str, float], style: WorkingStyle, rules: AttributeRules,
                  fits: Callable[[PartKind, ToolKind], bool], tool_hand: str = "left",
-                 fetch_all: bool = False, human_first: int = 2, rate_hz: float = 50.0):
+                 fetch_all: bool = False, human_first: int = 2, rate_hz: float = 50.0,
+                 variety: int = 0):
         super().__init__()
         self._scene, self._grid, self._placement = scene, grid, placement
         self._shoulder = {h: np.asarray(shoulders[h], float) for h in HANDS}
@@ -85,6 +86,7 @@ class SimulatedHuman(LeafSystem):
         self.tool_hand = tool_hand
         self.part_hand = "right" if tool_hand == "left" else "left"
         self._fetch_all, self._first = fetch_all, human_first
+        self._variety = variety       # shifts which fitting kind is taken (e.g. per demonstration)
         self.refused: list[tuple[float, str, int]] = []      # (t, object, location)
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._robot = self.DeclareAbstractInputPort("robot_grasp", AbstractValue.Make((None, None)))
@@ -145,10 +147,16 @@ class SimulatedHuman(LeafSystem):
         return [HumanStep("move", h, self._home_q[3 * k:3 * k + 3] + self._shoulder[h])
                 for k, h in enumerate(HANDS)]
 
-    def choose_objects(self, poses, location: int) -> tuple[str, str] | None:
-        """A part the person's rules allow at ``location`` and its fastener, from the stack."""
+    def choose_objects(self, poses, location: int, turn: int = 0) -> tuple[str, str] | None:
+        """A part the person's rules allow at ``location`` and its fastener, from the stack.
+        People vary what they pick: the kinds that fit are taken in turn (``turn`` + the
+        person's ``variety``), so demonstrations show several shapes per location."""
         parts = [k for k, o in sorted(self._scene.objects.items())
                  if o.is_part and self._on_stack(poses, k) and self._rules.allows(self._grid, location, o.kind)]
+        kinds = sorted({self._scene.objects[k].kind for k in parts})
+        if kinds:
+            first = kinds[(turn + self._variety) % len(kinds)]
+            parts.sort(key=lambda k: self._scene.objects[k].kind != first)
         for part in parts:
             kind = self._scene.objects[part].kind
             tools = [k for k, o in sorted(self._scene.objects.items())
@@ -184,7 +192,7 @@ class SimulatedHuman(LeafSystem):
         if location is None:
             return s
         if self._fetch_all or len(placed) < self._first:
-            chosen = self.choose_objects(poses, location)
+            chosen = self.choose_objects(poses, location, len(placed))
             if chosen is None:
                 return s
             part, tool = chosen
@@ -203,7 +211,7 @@ class SimulatedHuman(LeafSystem):
             # Not what this person wants here: leave it in the gripper and fetch their own.
             if not any(r[1] == object_id for r in self.refused):
                 self.refused.append((t, object_id, location))
-            chosen = self.choose_objects(poses, location)
+            chosen = self.choose_objects(poses, location, len(placed))
             if chosen is None:
                 return s
             part, tool = chosen
