@@ -61,7 +61,7 @@ class Workcell:
 def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *,
                    model: ExtendedTaskModel | None = None, fixed_command: PolicyCommand | None = None,
                    fetch_all: bool = False, human_first: int = 2, meshcat=None,
-                   variety: int = 0) -> Workcell:
+                   variety: int = 0, publish_period: float = 0.1) -> Workcell:
     """The collaboration (a policy from ``model``, or ``fixed_command``) or, with
     ``fetch_all`` and neither, the teaching phase, where the robot stands by."""
     parts = {}
@@ -111,7 +111,8 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         parts.update(sensor=sensor, estimator=estimator, controller=controller, human=person,
                      policy=policy)
 
-    station = build_station(scenario, meshcat=meshcat, grid=grid, add_systems=add_systems)
+    station = build_station(scenario, meshcat=meshcat, grid=grid, add_systems=add_systems,
+                            publish_period=publish_period)
     _check_hand_actuators(station)
     workcell = Workcell(station, **parts)
     workcell.simulator = Simulator(station.diagram, station.create_context())

@@ -212,7 +212,7 @@ def default_desired_state(plant: MultibodyPlant, model) -> np.ndarray:
 
 
 def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = None,
-                  add_systems=None) -> Station:
+                  add_systems=None, publish_period: float = 1 / 32) -> Station:
     """The workcell of ``scenario`` (its collaboration grid unless ``grid`` is given).
 
     ``add_systems(builder, station)`` adds the systems that drive the robot's and the
@@ -249,8 +249,8 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
     else:
         add_systems(builder, station)
     if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
-                                       MeshcatVisualizerParams(role=Role.kIllustration))
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams(
+            role=Role.kIllustration, publish_period=publish_period))
     station.diagram = builder.Build()
     station.diagram.set_name("tcirl_station")
     return station

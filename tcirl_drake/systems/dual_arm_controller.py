@@ -31,10 +31,19 @@ from tcirl_drake.systems.policy import PolicyCommand
 
 ARMS = ("left", "right")
 APPROACH_HEIGHT = 0.09           # TCP above the grasp height before going down (m)
+TRANSIT_HEIGHT = 0.18            # TCP height for moving over the stack (m)
+DESCENT_STEP = 0.03              # IK waypoints this far apart on the way down and up, so the
+                                 # joint-space segments stay close to a vertical line
 FINGERS_OPEN, FINGERS_HOLD = 0.025, 0.021
 # After the tracker sees the person holding the object, the gripper keeps it this long so
 # the person's grip is established before it opens (a real robot would feel the pull).
 LET_GO_DELAY = 0.4
+
+
+def ready_point(arm: str) -> tuple[float, float, float]:
+    """The arm's TCP between deliveries: over its side of the stack, above the transit
+    height, so no move to or from it sweeps low through the stack."""
+    return (0.0, 0.20 if arm == "left" else -0.20, 0.20)
 
 
 def handover_point(hand: str) -> tuple[float, float, float]:
@@ -141,20 +150,36 @@ class DualArmController(LeafSystem):
         h = self._grasp_heights[delivery.object_id]
         solve = self._planner.solve
         what = delivery.object_id
-        above = solve(arm, top_down((x, y, h + APPROACH_HEIGHT)), q, f"above {what}").q
-        at = solve(arm, top_down((x, y, h)), above, what).q
-        handover = solve(arm, top_down(handover_point(delivery.hand)), above,
+
+        def waypoint(target, seed):
+            """A pose for a better path; skipped (None) when IK finds none."""
+            try:
+                return solve(arm, top_down(target), seed).q
+            except UnreachableTarget:
+                return None
+
+        high = waypoint((x, y, TRANSIT_HEIGHT), q)
+        down, seed = [], q if high is None else high
+        for z in np.arange(h + APPROACH_HEIGHT, h, -DESCENT_STEP):   # a vertical line
+            seed = solve(arm, top_down((x, y, z)), seed, f"above {what}").q
+            down.append(seed)
+        at = solve(arm, top_down((x, y, h)), seed, what).q
+        hx, hy, hz = handover_point(delivery.hand)
+        over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0])
+        handover = solve(arm, top_down((hx, hy, hz)), down[0] if over is None else over,
                          f"the handover pose for {what}").q
-        home = q.copy()
+        ready = waypoint(ready_point(arm), handover)
         self.plans.append((t, what, arm, delivery.hand))
-        back = (above, at)
-        return [Step("move", arm, above, back=back), Step("move", arm, at, back=back),
-                Step("grasp", arm, at, what, FINGERS_HOLD, back=back),
-                Step("move", arm, above, what, FINGERS_HOLD, back=back),
-                Step("move", arm, handover, what, FINGERS_HOLD, back=back),
+        back = (down[0], at)
+        keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
+        path_down = [Step("move", arm, p, back=back) for p in keep([high] + down + [at])]
+        path_up = [Step("move", arm, p, what, FINGERS_HOLD, back=back)
+                   for p in keep(down[::-1] + [high, over, handover])]
+        path_away = [Step("move", arm, p) for p in keep([over, ready if ready is not None else q])]
+        return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
                 Step("wait_taken", arm, handover, what, back=back),
                 Step("pause", arm, handover, what, duration=LET_GO_DELAY),
-                Step("release", arm, handover, what), Step("move", arm, home)]
+                Step("release", arm, handover, what)] + path_away
 
     # ---------------------------------------------------------------- running
 
@@ -191,13 +216,17 @@ class DualArmController(LeafSystem):
         step = s.steps[s.index]
         arm = step.arm
         held = s.held[ARMS.index(arm)]
-        home = next((x.q for x in reversed(s.steps) if x.kind == "move" and not x.back), s.q)
+        try:
+            home = self._planner.solve(arm, top_down(ready_point(arm)), s.q, "the ready pose").q
+        except UnreachableTarget:
+            home = s.q
         steps = []
         if held is not None and step.back:
             above, at = step.back
             self.returned.append((t, held, arm))
-            steps = [Step("move", arm, above, held, FINGERS_HOLD), Step("move", arm, at, held, FINGERS_HOLD),
-                     Step("release", arm, at, held), Step("move", arm, above)]
+            steps = [Step("move", arm, above, held, FINGERS_HOLD),
+                     Step("move", arm, at, held, FINGERS_HOLD), Step("release", arm, at, held),
+                     Step("move", arm, above)]
         steps.append(Step("move", arm, home))
         return replace(s, steps=tuple(steps), index=0, motion=None, since=None, returning=True)
 

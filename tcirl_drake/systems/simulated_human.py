@@ -48,6 +48,7 @@ TRAVEL_HEIGHT = 0.30
 TRAVEL_FROM = 0.12                # horizontal distance (m) above which a move travels
 HAND_SPEED = 0.5                  # m/s, peak, per slide axis
 OFFER_SPEED = 0.01                # a robot-held object slower than this is being offered
+PATIENCE_S = 12.0                 # with one object in hand, how long to wait for the other
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,7 @@ class HumanState:
     placed: tuple[int, ...] = ()          # what this person has placed, in order
     goal: int | None = None               # the location being worked on
     seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects' last positions
+    waiting_since: float | None = None         # holding one object, waiting for the other
 
 
 class SimulatedHuman(LeafSystem):
@@ -201,7 +203,7 @@ class SimulatedHuman(LeafSystem):
         offer, seen = self._offered(poses, context, dict(s.seen))
         s = replace(s, seen=tuple(seen.items()))
         if offer is None:
-            return s
+            return self._maybe_fetch_missing(s, poses, location, t)
         object_id, position = offer
         info = self._scene.objects[object_id]
         hand = self.part_hand if info.is_part else self.tool_hand
@@ -222,6 +224,27 @@ class SimulatedHuman(LeafSystem):
         steps = [HumanStep("move", hand, approach), HumanStep("move", hand, palm),
                  HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, approach)]
         return replace(s, steps=tuple(steps), index=0, goal=location)
+
+    def _maybe_fetch_missing(self, s: HumanState, poses, location: int, t: float) -> HumanState:
+        """Holding one object and offered nothing for PATIENCE_S: fetch the other one."""
+        holding = [o for o in s.held if o is not None]
+        if len(holding) != 1:
+            return replace(s, waiting_since=None)
+        if s.waiting_since is None:
+            return replace(s, waiting_since=t)
+        if t - s.waiting_since < PATIENCE_S:
+            return s
+        info = self._scene.objects[holding[0]]
+        wanted_tool = info.is_part
+        candidates = [k for k, o in sorted(self._scene.objects.items()) if self._on_stack(poses, k)
+                      and (o.is_tool and self._fits(info.kind, o.kind) if wanted_tool else
+                           o.is_part and self._fits(o.kind, info.kind)
+                           and self._rules.allows(self._grid, location, o.kind))]
+        if not candidates:
+            return s
+        hand = self.tool_hand if wanted_tool else self.part_hand
+        return replace(s, steps=tuple(self._fetch(poses, hand, candidates[0])), index=0,
+                       goal=location, waiting_since=None)
 
     def _offered(self, poses, context, seen: dict):
         """An object a robot gripper holds still, out of the stack zone (and the updated

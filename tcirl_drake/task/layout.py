@@ -41,7 +41,8 @@ class StackPlacement:
     """The stack zone: objects on a regular pattern of slots, in catalogue order."""
 
     origin: Vector3 = (-0.06, -0.275, 0.0)  # first slot (nearer would crowd the robot's feet)
-    row_step: Vector3 = (0.06, 0.0, 0.0)    # from one slot row to the next
+    row_step: Vector3 = (0.07, 0.0, 0.0)    # from one slot row to the next (1.4 cm clear of
+                                            # an open gripper's fingers)
     col_step: Vector3 = (0.0, 0.055, 0.0)   # from one slot to the next within a row
     slots_per_row: int = 11                 # 3 rows of 11 hold the 33 objects
 
