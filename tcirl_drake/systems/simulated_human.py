@@ -48,7 +48,8 @@ TRAVEL_HEIGHT = 0.30
 TRAVEL_FROM = 0.12                # horizontal distance (m) above which a move travels
 HAND_SPEED = 0.5                  # m/s, peak, per slide axis
 OFFER_SPEED = 0.01                # a robot-held object slower than this is being offered
-PATIENCE_S = 12.0                 # with one object in hand, how long to wait for the other
+PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
+                                  # how long to wait for the other object
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,8 @@ class SimulatedHuman(LeafSystem):
         offer, seen = self._offered(poses, context, dict(s.seen))
         s = replace(s, seen=tuple(seen.items()))
         if offer is None:
-            return self._maybe_fetch_missing(s, poses, location, t)
+            robot_busy = any(o is not None for o in self._robot.Eval(context))
+            return self._maybe_fetch_missing(s, poses, location, t, robot_busy)
         object_id, position = offer
         info = self._scene.objects[object_id]
         hand = self.part_hand if info.is_part else self.tool_hand
@@ -225,10 +227,12 @@ class SimulatedHuman(LeafSystem):
                  HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, approach)]
         return replace(s, steps=tuple(steps), index=0, goal=location)
 
-    def _maybe_fetch_missing(self, s: HumanState, poses, location: int, t: float) -> HumanState:
-        """Holding one object and offered nothing for PATIENCE_S: fetch the other one."""
+    def _maybe_fetch_missing(self, s: HumanState, poses, location: int, t: float,
+                             robot_busy: bool) -> HumanState:
+        """Holding one object, with the robot carrying nothing for PATIENCE_S: fetch the
+        other one (the robot could not bring it)."""
         holding = [o for o in s.held if o is not None]
-        if len(holding) != 1:
+        if len(holding) != 1 or robot_busy:
             return replace(s, waiting_since=None)
         if s.waiting_since is None:
             return replace(s, waiting_since=t)
