@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -55,8 +54,12 @@ def simulate_teaching(scenario: Scenario, output_dir: Path, progress: Callable[[
     for k in range(scenario.teaching.demonstrations):
         workcell = build_workcell(scenario, grid, scenario.teaching.human, fetch_all=True,
                                   variety=k)
-        timing.add(run(workcell, lambda w: _human_done(w, grid.n), grid.n * SECONDS_PER_PLACEMENT,
-                       progress=_placement_progress(progress, f"demonstration {k + 1}", grid.n)))
+        result = run(workcell, lambda w: _human_done(w, grid.n), grid.n * SECONDS_PER_PLACEMENT,
+                     progress=_placement_progress(progress, f"demonstration {k + 1}", grid.n))
+        timing.add(result)
+        if result["failed"]:
+            progress(f"demonstration {k + 1}: {result['failed']}; its log keeps what was "
+                     f"recorded until then")
         placements = list(workcell.estimator.GetOutputPort("placements").Eval(
             workcell.estimator.GetMyContextFromRoot(workcell.context)))
         log = DemonstrationLog(grid, scenario.sensor.rate_hz, catalogue,
@@ -146,7 +149,10 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
 
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
-    timing.add(run(workcell, finished, grid.n * SECONDS_PER_PLACEMENT, chunk=0.05, progress=watch))
+    result = run(workcell, finished, grid.n * SECONDS_PER_PLACEMENT, chunk=0.05, progress=watch)
+    timing.add(result)
+    if result["failed"]:
+        record.stopped_reason = result["failed"]
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()

@@ -150,15 +150,24 @@ def sync_grasps(workcell: Workcell) -> None:
 
 def run(workcell: Workcell, until: Callable[[Workcell], bool], max_time: float,
         chunk: float = 0.02, progress: Callable[[Workcell], None] | None = None) -> dict:
-    """Advance until ``until(workcell)`` or ``max_time`` simulated seconds; returns timing."""
+    """Advance until ``until(workcell)`` or ``max_time`` simulated seconds; returns timing,
+    and under "failed" one sentence if the simulation itself failed (the state up to
+    the last good chunk is kept, so what was done can still be reported)."""
     simulator = workcell.simulator
     start_wall, start_sim = time.perf_counter(), simulator.get_context().get_time()
+    failed = None
     while simulator.get_context().get_time() < max_time and not until(workcell):
-        simulator.AdvanceTo(simulator.get_context().get_time() + chunk)
+        t = simulator.get_context().get_time()
+        try:
+            simulator.AdvanceTo(t + chunk)
+        except RuntimeError as e:
+            failed = (f"the simulation failed at t = {t:.2f} s simulated "
+                      f"({str(e).splitlines()[0]})")
+            break
         sync_grasps(workcell)
         if progress:
             progress(workcell)
     wall = time.perf_counter() - start_wall
     simulated = simulator.get_context().get_time() - start_sim
-    return {"wall_s": wall, "simulated_s": simulated,
+    return {"wall_s": wall, "simulated_s": simulated, "failed": failed,
             "real_time_factor": simulated / wall if wall > 0 else float("nan")}

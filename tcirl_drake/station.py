@@ -32,7 +32,7 @@ from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET
 from tcirl_drake.yumi import ARM_JOINTS, SYNC_POSE_DEG, TCP_OFFSET
 from tcirl_drake.scenario import Scenario
 from tcirl_drake.task.grid import AssemblyGrid
-from tcirl_drake.task.objects import ObjectInfo, PartKind
+from tcirl_drake.task.objects import ObjectInfo
 from tcirl_drake.task.stock import Stock
 
 # yumi_body sits 0.1 m above the desk (the body's underside at z = -0.1, facts §1), facing

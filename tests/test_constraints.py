@@ -1,8 +1,6 @@
-import numpy as np
 import pytest
 
-from tcirl_drake.learning.constraints import (ConstraintError, count_hand_pairs,
-                                              learn_hand_constraints, learn_location_constraints,
+from tcirl_drake.learning.constraints import (ConstraintError, learn_hand_constraints, learn_location_constraints,
                                               learn_object_constraints)
 from tcirl_drake.learning.demo_log import DemonstrationLog, DemoLogError, HandSample, Placement
 from tcirl_drake.learning.extension import extend_location_constraints, scaled_cluster_centres

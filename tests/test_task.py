@@ -1,6 +1,6 @@
 import pytest
 
-from tcirl_drake.task import AssemblyGrid, GridError, PartKind, Stock, StockError, WorkingStyle
+from tcirl_drake.task import AssemblyGrid, GridError, PartKind, StockError, WorkingStyle
 from tcirl_drake.task.layout import GridPlacement, StackPlacement
 from tcirl_drake.task.rules import AttributeRule, AttributeRules, RuleError, paper_rules
 from tcirl_drake.task.style import StyleError, all_styles

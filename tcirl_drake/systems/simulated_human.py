@@ -195,12 +195,7 @@ class SimulatedHuman(LeafSystem):
         if location is None:
             return s
         if self._fetch_all or len(placed) < self._first:
-            chosen = self.choose_objects(poses, location, len(placed))
-            if chosen is None:
-                return s
-            part, tool = chosen
-            steps = self._fetch(poses, self.part_hand, part) + self._fetch(poses, self.tool_hand, tool)
-            return replace(s, steps=tuple(steps), index=0, goal=location)
+            return self._fetch_both(s, poses, location, len(placed))
         offer, seen = self._offered(poses, context, dict(s.seen))
         s = replace(s, seen=tuple(seen.items()))
         if offer is None:
@@ -215,16 +210,20 @@ class SimulatedHuman(LeafSystem):
             # Not what this person wants here: leave it in the gripper and fetch their own.
             if not any(r[1] == object_id for r in self.refused):
                 self.refused.append((t, object_id, location))
-            chosen = self.choose_objects(poses, location, len(placed))
-            if chosen is None:
-                return s
-            part, tool = chosen
-            steps = self._fetch(poses, self.part_hand, part) + self._fetch(poses, self.tool_hand, tool)
-            return replace(s, steps=tuple(steps), index=0, goal=location)
+            return self._fetch_both(s, poses, location, len(placed))
         palm = self._palm_for(position)
         approach = palm + [0.12, 0, 0]
         steps = [HumanStep("move", hand, approach), HumanStep("move", hand, palm),
                  HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, approach)]
+        return replace(s, steps=tuple(steps), index=0, goal=location)
+
+    def _fetch_both(self, s: HumanState, poses, location: int, turn: int) -> HumanState:
+        """Plan to fetch a fitting part and its fastener from the stack for ``location``."""
+        chosen = self.choose_objects(poses, location, turn)
+        if chosen is None:
+            return s
+        part, tool = chosen
+        steps = self._fetch(poses, self.part_hand, part) + self._fetch(poses, self.tool_hand, tool)
         return replace(s, steps=tuple(steps), index=0, goal=location)
 
     def _maybe_fetch_missing(self, s: HumanState, poses, location: int, t: float,
