@@ -31,6 +31,9 @@ USER_ERRORS = (ScenarioError, DemoLogError, ConstraintError, IrlError, GridError
                StyleError, RuleError, StockError)
 
 
+SIMULATION_FAILED = 3   # exit status: the report was written, but the simulation broke off
+
+
 class CliError(Exception):
     """A usage problem found by the command line itself."""
 
@@ -84,6 +87,9 @@ def _cmd_run(args) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(plain(report), indent=2) + "\n")
         print(f"Report written to {args.json}")
+    if record.stopped_reason and record.stopped_reason.startswith("the simulation failed"):
+        print(f"tcirl-drake: error: the run is incomplete: {record.stopped_reason}", file=sys.stderr)
+        return SIMULATION_FAILED
     return 0
 
 
