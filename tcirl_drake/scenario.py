@@ -134,7 +134,7 @@ class WorkcellConfig:
 
 @dataclass
 class SimulationConfig:
-    time_step: float = 0.005
+    time_step: float = 0.004     # 5 ms blew up once in a 4 x 3 run; see README
     discrete_contact_approximation: str = "sap"
 
 
