@@ -22,7 +22,7 @@ from pydrake.systems.primitives import ConstantValueSource
 from tcirl_drake.learning.model import ExtendedTaskModel
 from tcirl_drake.learning.scripted import same_shape_tool
 from tcirl_drake.scenario import HumanConfig, Scenario
-from tcirl_drake.station import (GRASP_TCP_HEIGHT, HAND_HOME, HUMAN_POSE, YUMI_POSE, Station,
+from tcirl_drake.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE, Station,
                                  build_station, resting_height)
 from tcirl_drake.systems.arm_planner import ArmPlanner
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator
@@ -33,8 +33,6 @@ from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.systems.simulated_human import HANDS, SimulatedHuman
 from tcirl_drake.task.grid import AssemblyGrid
 
-SHOULDER_Y = {"left": -0.20, "right": 0.20}     # models/workspace human.sdf
-SHOULDER_Z = 0.30
 
 
 @dataclass
@@ -80,7 +78,7 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         planner = ArmPlanner(YUMI_POSE, seed=seed)
         controller = builder.AddSystem(DualArmController(
             plant, planner, {k: GRASP_TCP_HEIGHT for k in rest}))
-        shoulders = {h: HUMAN_POSE.translation() + [0.0, SHOULDER_Y[h], SHOULDER_Z] for h in HANDS}
+        shoulders = hand_origins(plant)
         home = np.array([HAND_HOME[a] for _ in HANDS for a in ("x", "y", "z")])
         person = builder.AddSystem(SimulatedHuman(
             scene, grid, scenario.workcell.grid_placement(), shoulders, home, rest,
@@ -117,6 +115,16 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
     workcell = Workcell(station, **parts)
     workcell.simulator = Simulator(station.diagram, station.create_context())
     return workcell
+
+
+def hand_origins(plant) -> dict[str, np.ndarray]:
+    """Where each hand is with its slides at zero (the person's model defines it)."""
+    context = plant.CreateDefaultContext()
+    for hand in HANDS:
+        for axis in ("x", "y", "z"):
+            plant.GetJointByName(f"{hand}_hand_{axis}").set_translation(context, 0.0)
+    return {hand: plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(f"{hand}_hand")).translation()
+            for hand in HANDS}
 
 
 def _check_hand_actuators(station: Station) -> None:
