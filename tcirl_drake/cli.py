@@ -17,7 +17,8 @@ from tcirl_drake.learning.constraints import ConstraintError
 from tcirl_drake.learning.demo_log import DemoLogError, read_demonstration_logs
 from tcirl_drake.learning.maxent_irl import IrlError, IrlSettings
 from tcirl_drake.learning.mdp import MdpTooLarge
-from tcirl_drake.learning.model import LearningSettings, extend_task_model, learn_task_model
+from tcirl_drake.learning.model import (PLANNERS, LearningSettings, extend_task_model,
+                                        learn_task_model)
 from tcirl_drake.learning.planning import END
 from tcirl_drake.report import (constraints_text, counts_text, extension_text, model_json,
                                 plain, table1_rows, table1_text)
@@ -40,7 +41,7 @@ class CliError(Exception):
 
 def learning_settings(scenario: Scenario) -> LearningSettings:
     le = scenario.learning
-    return LearningSettings(le.p_he, le.gamma,
+    return LearningSettings(le.p_he, le.gamma, le.planner,
                             IrlSettings(le.irl_l2, le.irl_tolerance, le.irl_max_iterations))
 
 
@@ -171,7 +172,7 @@ def _parse_after(text: str | None, grid: AssemblyGrid) -> list[int]:
 
 def _cmd_learn(args) -> int:
     logs = read_demonstration_logs(args.logs)
-    settings = LearningSettings(args.p_he, args.gamma)
+    settings = LearningSettings(args.p_he, args.gamma, args.planner)
     model = learn_task_model(logs, settings)
     print(constraints_text(model))
     if args.extend:
@@ -181,7 +182,7 @@ def _cmd_learn(args) -> int:
         print(extension_text(extended))
         placed = _parse_after(args.after, grid)
         if placed:
-            plan = extended.value_function.rollout(placed)
+            plan = extended.planner.rollout(placed)
             print(f"Plan after {', '.join(map(str, placed))}: "
                   + (", ".join(grid.label(a) for a in plan) if plan else "nothing left")
                   + (", then end" if plan else ""))
@@ -269,6 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--after", metavar="L1,L2", help="plan from the state after these placements")
     learn.add_argument("--p-he", type=float, default=0.2, help="demonstration error probability")
     learn.add_argument("--gamma", type=float, default=0.9, help="discount of eqs. 22-23")
+    learn.add_argument("--planner", choices=PLANNERS, default="auto",
+                       help="exact value iteration, receding-horizon, or chosen by grid size")
     learn.set_defaults(func=_cmd_learn)
     show = sub.add_parser("show", help="serve the scenario's workcell in Meshcat")
     show.add_argument("scenario", help="scenario YAML file")

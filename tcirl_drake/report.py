@@ -47,7 +47,7 @@ def constraints_text(model: TaskModel) -> str:
 def extension_text(extended: ExtendedTaskModel) -> str:
     grid = extended.grid
     lines = [f"Extended to {grid} (eqs. 20-21), {extended.mdp.n_states:,} states, "
-             f"{extended.mdp.n_actions} actions:"]
+             f"{extended.mdp.n_actions} actions; planner: {extended.planner_description}:"]
     for row in range(1, grid.rows + 1):
         cells = [extended.c_loc.describe(grid.index(col, row)) for col in range(1, grid.cols + 1)]
         lines.append(f"    row {row}: " + " | ".join(cells))

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import yaml
 
+from tcirl_drake.learning.model import PLANNERS
 from tcirl_drake.models import resolve_model_url
 from tcirl_drake.task.grid import AssemblyGrid, GridError
 from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, GridPlacement, StackPlacement
@@ -28,7 +29,7 @@ from tcirl_drake.task.objects import (PAPER_FASTENERS_PER_TYPE, PAPER_PARTS_PER_
 from tcirl_drake.task.rules import AttributeRule, AttributeRules, RuleError
 from tcirl_drake.task.style import StyleError, WorkingStyle
 
-MAX_GRID_LOCATIONS = 64
+MAX_GRID_LOCATIONS = 100  # 10 x 10, the largest size benchmarks/scale.py measures
 
 
 class ScenarioError(ValueError):
@@ -82,6 +83,7 @@ class TeachingConfig:
 class LearningConfig:
     p_he: float = 0.2
     gamma: float = 0.9
+    planner: str = "auto"
     irl_l2: float = 0.1
     irl_tolerance: float = 1e-6
     irl_max_iterations: int = 500
@@ -352,6 +354,8 @@ def _check_learning(s: Scenario) -> None:
         raise _fail(s, "learning.p_he", f"must be at least 0 and below 0.5, not {le.p_he}")
     if not 0.0 <= le.gamma < 1.0:
         raise _fail(s, "learning.gamma", f"must be at least 0 and below 1, not {le.gamma}")
+    if le.planner not in PLANNERS:
+        raise _fail(s, "learning.planner", f"must be one of {', '.join(PLANNERS)}, not {le.planner!r}")
     if le.irl_l2 <= 0:
         raise _fail(s, "learning.irl_l2", f"must be positive, not {le.irl_l2}")
     if le.irl_max_iterations < 1:

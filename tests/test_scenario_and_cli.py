@@ -42,6 +42,8 @@ def _scenario(tmp_path, text, name="s.yaml"):
      r"needs a part with colour red and none is left"),
     ("sensor: {dropout_rate: 1.5}\n", r"field sensor.dropout_rate: must be at least 0 and below 1"),
     ("learning: {p_he: 0.7}\n", r"field learning.p_he"),
+    ("learning: {planner: fastest}\n",
+     r"field learning.planner: must be one of auto, exact, approximate, not 'fastest'"),
     ("teaching: [1, 2]\n", r"field teaching: must be a mapping"),
     ("key: [unclosed\n", r"s.yaml: line 2: "),
     ("", r"the file is empty"),

@@ -38,7 +38,7 @@ Direction is carried by continues_row/_col (away from the filled side) and by th
 near/far end of the next line. Tests check all 16 styles of ``WorkingStyle`` taught on
 2 x 2 and planned on grids up to 4 x 4.
 
-Each feature is written once, in ``_feature_columns``, as a boolean array over a flat
+Each feature is written once, in ``feature_columns``, as a boolean array over a flat
 list of steps (mask, l, a). What a feature needs to know about a mask is precomputed for
 all 2^n masks at once (``MaskTables``), so a step's features are a few look-ups and
 comparisons, and any number of steps, across levels, is one vectorised call. The same
@@ -48,7 +48,7 @@ definition gives the feature tensor for IRL training and the weighted reward for
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 
 import numpy as np
 
@@ -73,10 +73,10 @@ _TOUCHES, _NEAREST_ROW, _FARTHEST_ROW, _RIGHTMOST_COL, _LEFTMOST_COL, \
 def _fold(ufunc, x: np.ndarray, axis: int) -> np.ndarray:
     """ufunc.reduce along a short axis, as an element-wise fold over its slices (numpy's
     reductions along an axis of 3 or 4 are several times slower)."""
-    x = np.moveaxis(x, axis, 0)
-    out = x[0].copy()
-    for part in x[1:]:
-        ufunc(out, part, out=out)
+    lead = (slice(None),) * axis
+    out = x[lead + (0,)].copy()
+    for k in range(1, x.shape[axis]):
+        ufunc(out, x[lead + (k,)], out=out)
     return out
 
 
@@ -86,35 +86,37 @@ def occupancy(grid: AssemblyGrid, masks: np.ndarray) -> np.ndarray:
 
 
 class MaskTables:
-    """For every mask (all 2^n) and location, what the features need, as [mask, location]
-    tables: whether the location's row/column still has a gap, which neighbour would
-    continue a line from it, and (packed in bits) how a free location sits in the mask."""
+    """For a set of occupancies and every location, what the features need, as [row,
+    location] tables: whether the location's row/column still has a gap, which neighbour
+    would continue a line from it, and (packed in bits) how a free location sits in it.
 
-    def __init__(self, grid: AssemblyGrid):
+    By default the rows are all 2^n masks, so row = mask (exact planning, IRL); a planner
+    on a grid too large for that passes just the occupancies it looks at, [m, n] booleans."""
+
+    def __init__(self, grid: AssemblyGrid, occupied: np.ndarray | None = None):
         H, W, n = grid.rows, grid.cols, grid.n
-        masks = np.arange(1 << n, dtype=np.int64)
-        occ = occupancy(grid, masks)
+        occ = occupancy(grid, np.arange(1 << n, dtype=np.int64)) if occupied is None \
+            else np.asarray(occupied, dtype=bool).reshape(-1, n)
+        m = len(occ)
         free = ~occ.reshape(-1, H, W)
-        col = np.arange(n) % W + 1
-        row = np.arange(n) // W + 1
-        self.row, self.col = row.astype(np.int16), col.astype(np.int16)
+        fixed = _grid_indices(grid)
+        row, col = fixed.row, fixed.col
+        self.row, self.col = fixed.row16, fixed.col16
         row_open = _fold(np.logical_or, free, 2)                             # [mask, row]
         col_open = _fold(np.logical_or, free, 1)                             # [mask, col]
         self.row_open = row_open[:, row - 1]                                 # [mask, l]
         self.col_open = col_open[:, col - 1]
         # The neighbour that continues a line from l: away from a filled (or outside) side.
-        filled_or_out = np.concatenate([occ, np.ones((len(masks), 1), bool)], axis=1)
-        idx = np.arange(n)
+        filled_or_out = np.concatenate([occ, np.ones((m, 1), bool)], axis=1)
         self.continue_targets = []
-        for low_edge, high_edge, step in ((col == 1, col == W, 1), (row == 1, row == H, W)):
-            below = filled_or_out[:, np.where(low_edge, n, idx - step)]
-            above = filled_or_out[:, np.where(high_edge, n, idx + step)]
-            self.continue_targets.append(np.where(below & ~high_edge, idx + step, -1).astype(np.int16))
-            self.continue_targets.append(np.where(above & ~low_edge, idx - step, -1).astype(np.int16))
+        for before, after, forward, backward, forward_ok, backward_ok in fixed.lines:
+            below, above = filled_or_out[:, before], filled_or_out[:, after]
+            self.continue_targets.append(np.where(below & forward_ok, forward, -1).astype(np.int16))
+            self.continue_targets.append(np.where(above & backward_ok, backward, -1).astype(np.int16))
         # Facts about a free location a.
-        about = np.zeros((len(masks), n), dtype=np.uint16)
-        empty_or_out = np.concatenate([occ, np.zeros((len(masks), 1), bool)], axis=1)
-        neighbours = _side_neighbours(grid)
+        about = np.zeros((m, n), dtype=np.uint16)
+        empty_or_out = np.concatenate([occ, np.zeros((m, 1), bool)], axis=1)
+        neighbours = fixed.neighbours
         about |= np.where(_fold(np.logical_or, empty_or_out[:, neighbours], 2), _TOUCHES, 0).astype(np.uint16)
         big = max(H, W) + 1
         for line_open, line_of, first_bit, last_bit in (
@@ -137,6 +139,34 @@ class MaskTables:
             self.gap_middle_twice.append((lo + hi).astype(np.int16))
         self.about_a = about
         self.n = n
+
+
+@dataclass(frozen=True)
+class _GridIndices:
+    """What MaskTables needs about the grid alone, computed once per grid: a planner builds
+    tables for small batches of occupancies many times per decision."""
+
+    row: np.ndarray
+    col: np.ndarray
+    row16: np.ndarray
+    col16: np.ndarray
+    neighbours: np.ndarray
+    # per line direction (along a row, along a column): the location before / after each
+    # location (n when outside), the one a step forward / backward, and where those exist
+    lines: tuple
+
+
+@cache
+def _grid_indices(grid: AssemblyGrid) -> _GridIndices:
+    H, W, n = grid.rows, grid.cols, grid.n
+    idx = np.arange(n)
+    col, row = idx % W + 1, idx // W + 1
+    lines = []
+    for low_edge, high_edge, step in ((col == 1, col == W, 1), (row == 1, row == H, W)):
+        lines.append((np.where(low_edge, n, idx - step), np.where(high_edge, n, idx + step),
+                      idx + step, idx - step, ~high_edge, ~low_edge))
+    return _GridIndices(row, col, row.astype(np.int16), col.astype(np.int16),
+                        _side_neighbours(grid), tuple(lines))
 
 
 def _side_neighbours(grid: AssemblyGrid) -> np.ndarray:
@@ -205,11 +235,12 @@ class StepBatch:
         return self.masks[:, None] | (np.int64(1) << self.free.astype(np.int64))
 
 
-def _feature_columns(g: GridGeometry, mask: np.ndarray, last: np.ndarray, action: np.ndarray):
-    """Yield each feature over the flat steps (mask, last, action), in FEATURE_NAMES order."""
-    t = g.tables
-    at_l = mask * t.n + last                 # flat positions in the [mask, location] tables
-    at_a = mask * t.n + action
+def feature_columns(t: MaskTables, row: np.ndarray, last: np.ndarray, action: np.ndarray):
+    """Yield each feature over the flat steps (occupancy row of ``t``, last, action), in
+    FEATURE_NAMES order."""
+    row = np.asarray(row, dtype=np.int64)
+    at_l = row * t.n + last                  # flat positions in the [row, location] tables
+    at_a = row * t.n + action
     for k in (0, 2):                                                 # continues_row/_col
         yield (action == t.continue_targets[k].ravel()[at_l]) | \
             (action == t.continue_targets[k + 1].ravel()[at_l])
@@ -243,7 +274,7 @@ def _flat_steps(batches: list[StepBatch]):
 def feature_tensors(g: GridGeometry, batches: list[StepBatch]) -> list[np.ndarray]:
     """f(s, a) of every step of every batch: boolean arrays [m, i, j, K], one pass."""
     steps, bounds = _flat_steps(batches)
-    table = np.stack(list(_feature_columns(g, *steps)), axis=-1)
+    table = np.stack(list(feature_columns(g.tables, *steps)), axis=-1)
     return [table[bounds[k]:bounds[k + 1]].reshape(b.shape + (N_FEATURES,))
             for k, b in enumerate(batches)]
 
@@ -256,15 +287,31 @@ def feature_tensor(g: GridGeometry, batch: StepBatch) -> np.ndarray:
 def rewards(g: GridGeometry, batches: list[StepBatch], weights: np.ndarray) -> list[np.ndarray]:
     """R(s, a) = W^T f(s, a) (eq. 17) of every step of every batch, each [m, i, j], in one
     vectorised pass and without building the [..., K] tensor."""
+    steps, bounds = _flat_steps(batches)
+    out = step_rewards(g.tables, *steps, weights=weights)
+    return [out[bounds[k]:bounds[k + 1]].reshape(b.shape) for k, b in enumerate(batches)]
+
+
+def step_rewards(t: MaskTables, row: np.ndarray, last: np.ndarray, action: np.ndarray,
+                 weights: np.ndarray) -> np.ndarray:
+    """R = W^T f of flat steps (occupancy row of ``t``, last, action)."""
+    return reward_lookup(weights)[feature_codes(t, row, last, action)]
+
+
+def feature_codes(t: MaskTables, row: np.ndarray, last: np.ndarray, action: np.ndarray
+                  ) -> np.ndarray:
+    """Each step's features packed into one integer (bit k = feature k): looking a reward up
+    by code is cheaper than adding K weighted columns of floats."""
+    code = np.zeros(len(row), dtype=np.uint16)
+    for k, column in enumerate(feature_columns(t, row, last, action)):
+        code |= column.astype(np.uint16) << k
+    return code
+
+
+def reward_lookup(weights: np.ndarray) -> np.ndarray:
+    """W^T f for every feature code (2^K entries)."""
     weights = np.asarray(weights, dtype=float)
     if weights.shape != (N_FEATURES,):
         raise ValueError(f"expected {N_FEATURES} reward weights, got shape {weights.shape}")
-    steps, bounds = _flat_steps(batches)
-    # Pack each step's features into one integer and look its reward up: cheaper than
-    # adding K weighted columns of floats.
-    code = np.zeros(len(steps[0]), dtype=np.uint16)
-    for k, column in enumerate(_feature_columns(g, *steps)):
-        code |= column.astype(np.uint16) << k
     bits = (np.arange(1 << N_FEATURES)[:, None] >> np.arange(N_FEATURES)) & 1
-    out = (bits @ weights)[code]
-    return [out[bounds[k]:bounds[k + 1]].reshape(b.shape) for k, b in enumerate(batches)]
+    return bits @ weights

@@ -18,17 +18,25 @@ from tcirl_drake.learning.constraints import (HandConstraints, LocationConstrain
 from tcirl_drake.learning.demo_log import DemonstrationLog, DemoLogError
 from tcirl_drake.learning.extension import extend_location_constraints
 from tcirl_drake.learning.maxent_irl import IrlResult, IrlSettings, maxent_irl
-from tcirl_drake.learning.mdp import ConstraintGuidedMDP
+from tcirl_drake.learning.mdp import ConstraintGuidedMDP, MdpTooLarge
 from tcirl_drake.learning.planning import END, ValueFunction, value_iteration
+from tcirl_drake.learning.receding_horizon import RecedingHorizonPlanner
 from tcirl_drake.task.grid import AssemblyGrid
 from tcirl_drake.task.objects import PartKind
 from tcirl_drake.task.stock import Stock
+
+
+# "auto" plans exactly up to this many locations (4 x 4 builds in about a second; 4 x 5
+# takes 20 s and 1.2 GB, worth it only when asked for) and approximately beyond.
+AUTO_EXACT_MAX_LOCATIONS = 16
+PLANNERS = ("auto", "exact", "approximate")
 
 
 @dataclass
 class LearningSettings:
     p_he: float = 0.2       # probability of a demonstration error (eq. 13)
     gamma: float = 0.9      # discount (eqs. 22-23)
+    planner: str = "auto"   # exact value iteration, receding-horizon, or chosen by size
     irl: IrlSettings = field(default_factory=IrlSettings)
 
 
@@ -63,11 +71,15 @@ class ExtendedTaskModel:
     grid: AssemblyGrid
     c_loc: LocationConstraints
     mdp: ConstraintGuidedMDP
-    value_function: ValueFunction
+    planner: ValueFunction | RecedingHorizonPlanner
+
+    @property
+    def planner_description(self) -> str:
+        return self.planner.description
 
     def predict(self, placed: Sequence[int]) -> int:
         """Eq. 23 from the state after ``placed``: the next location, or END (-1)."""
-        return self.value_function.choose_after(placed)
+        return self.planner.choose_after(placed)
 
     def assist(self, location: int, stock: Stock,
                arm_homes: Mapping[str, tuple]) -> Assistance | NoAssistance:
@@ -78,9 +90,18 @@ class ExtendedTaskModel:
 def extend_task_model(model: TaskModel, grid: AssemblyGrid) -> ExtendedTaskModel:
     mdp = ConstraintGuidedMDP(grid)
     c_loc = extend_location_constraints(model.c_loc, grid)
-    value_function = value_iteration(mdp, model.irl.weights, model.settings.gamma)
-    return ExtendedTaskModel(model, grid, c_loc, mdp, value_function)
+    choice = model.settings.planner
+    if choice not in PLANNERS:
+        raise ValueError(f"unknown planner {choice!r}: use one of {', '.join(PLANNERS)}")
+    if choice == "auto":
+        choice = "exact" if grid.n <= AUTO_EXACT_MAX_LOCATIONS else "approximate"
+    if choice == "exact":
+        mdp.check_memory()   # refuses up front, with the size it would need
+        planner = value_iteration(mdp, model.irl.weights, model.settings.gamma)
+    else:
+        planner = RecedingHorizonPlanner(grid, model.irl.weights, model.settings.gamma)
+    return ExtendedTaskModel(model, grid, c_loc, mdp, planner)
 
 
-__all__ = ["LearningSettings", "TaskModel", "ExtendedTaskModel", "learn_task_model",
+__all__ = ["LearningSettings", "MdpTooLarge", "AUTO_EXACT_MAX_LOCATIONS", "PLANNERS", "TaskModel", "ExtendedTaskModel", "learn_task_model",
            "extend_task_model", "END"]

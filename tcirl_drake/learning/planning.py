@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from tcirl_drake.learning.features import GridGeometry, StepBatch, rewards
-from tcirl_drake.learning.mdp import ConstraintGuidedMDP, STEPS_PER_PASS
+from tcirl_drake.learning.mdp import STEPS_PER_PASS, ConstraintGuidedMDP
 
 END = -1  # the action "stop": the grid is full (Table I's "-1 (end)")
 
@@ -25,6 +25,10 @@ class ValueFunction:
     gamma: float
     value: np.ndarray    # V[mask, l]; terminal and invalid entries are 0
     policy: np.ndarray   # a*[mask, l] (eq. 23); END for full grids and invalid entries
+
+    @property
+    def description(self) -> str:
+        return f"exact value iteration over {self.mdp.n_states:,} states"
 
     def choose(self, mask: int, last: int) -> int:
         """Eq. 23: the next location from state (last, mask), or END."""
@@ -44,15 +48,32 @@ class ValueFunction:
             mask, last = mask | 1 << a, a
         return plan
 
+    def plan_states(self) -> list[tuple[int, int]]:
+        """Every state (mask, last) the plan passes through after any first two placements:
+        the states a person who works as the plan says leads the robot through."""
+        n = self.mdp.n
+        seen: dict[tuple[int, int], None] = {}
+        for a in range(n):
+            for b in range(n):
+                if a == b:
+                    continue
+                mask, last = 1 << a | 1 << b, b
+                while mask != self.mdp.full_mask and (mask, last) not in seen:
+                    seen[(mask, last)] = None
+                    nxt = self.choose(mask, last)
+                    mask, last = mask | 1 << nxt, nxt
+        return list(seen)
 
-def value_iteration(mdp: ConstraintGuidedMDP, weights: np.ndarray, gamma: float
-                    ) -> ValueFunction:
-    """Eq. 22, V(s) = max_a [R(s, a) + gamma V(s')], and the arg-max policy of eq. 23."""
+
+def value_iteration(mdp: ConstraintGuidedMDP, weights: np.ndarray, gamma: float,
+                    geometry: GridGeometry | None = None) -> ValueFunction:
+    """Eq. 22, V(s) = max_a [R(s, a) + gamma V(s')], and the arg-max policy of eq. 23.
+    ``geometry`` reuses mask tables already built for the grid."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"the discount gamma must be in [0, 1), not {gamma}")
     mdp.check_memory()
     n = mdp.n
-    geometry = GridGeometry(mdp.grid)
+    geometry = geometry or GridGeometry(mdp.grid)
     value = np.zeros((1 << n, n))
     policy = np.full((1 << n, n), END, dtype=np.int8 if n < 127 else np.int16)
     # Rewards do not depend on V, so the levels' steps are gathered into passes of up to

@@ -1,0 +1,151 @@
+"""A receding-horizon planner for grids whose exact MDP cannot be built (eq. 23, approximately).
+
+The exact planner (``planning.value_iteration``) tabulates V over all n 2^n states, which
+stops at about 20 locations. This one decides the next location from the current state
+alone, on the same learned reward R = W^T f (eq. 17):
+
+    Q(s, a) = R(s, a) + sum_{t=1..H} gamma^t R(s_t, greedy(s_t)),   s_1 = s after a,
+
+a one-step look-ahead over every free location followed by a rollout of the greedy policy
+(the best immediate reward) for H steps, or to the end of the task. The ``refine`` best
+candidates are then looked at one step deeper: Q(s, a) = R(s, a) + gamma max_a' Q(s_1, a')
+with the same rollouts below, which settles most choices that a greedy tail gets wrong. Rollout with a base
+policy is never worse than that base policy and, because the reward of a working style is
+mostly carried by the next few steps, it agrees with the exact plan nearly everywhere
+(``benchmarks/scale.py`` measures how nearly). Every rollout of a decision runs at once:
+the features of all their steps are looked up from ``MaskTables`` built over just the
+occupancies visited, so nothing grows with 2^n.
+
+Ties (Q within ``TIE_TOLERANCE``) go to the lowest location index, like the exact planner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from tcirl_drake.learning.features import MaskTables, feature_codes, reward_lookup
+from tcirl_drake.learning.planning import END
+from tcirl_drake.task.grid import AssemblyGrid
+
+DEFAULT_HORIZON = 8
+DEFAULT_REFINE = 2
+TIE_TOLERANCE = 1e-9
+ROLLOUTS_PER_PASS = 1 << 15   # bounds the [rollouts, n] arrays of one vectorised pass
+
+
+@dataclass
+class RecedingHorizonPlanner:
+    grid: AssemblyGrid
+    weights: np.ndarray
+    gamma: float
+    horizon: int = DEFAULT_HORIZON
+    refine: int = DEFAULT_REFINE
+    _lookup: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"the discount gamma must be in [0, 1), not {self.gamma}")
+        if self.horizon < 0:
+            raise ValueError(f"the rollout horizon must be at least 0, not {self.horizon}")
+        self._lookup = reward_lookup(self.weights)
+
+    @property
+    def description(self) -> str:
+        return (f"receding-horizon (look-ahead with {self.horizon}-step greedy rollouts, "
+                f"best {self.refine} refined one step deeper)")
+
+    def choose_after(self, placed: Sequence[int]) -> int:
+        """The next location after ``placed`` (in that order), or END when the grid is full."""
+        occupied, last = self._state_of(placed)
+        return int(self.choose_many(occupied[None], np.array([last]))[0])
+
+    def rollout(self, placed: Sequence[int]) -> list[int]:
+        """The locations the planner would fill, one after another, from ``placed``."""
+        occupied, last = self._state_of(placed)
+        plan = []
+        while (a := int(self.choose_many(occupied[None], np.array([last]))[0])) != END:
+            plan.append(a)
+            occupied[a], last = True, a
+        return plan
+
+    def choose_many(self, occupied: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """The choice from each of a batch of states that all have the same number of
+        locations filled: occupied [B, n] booleans, last [B]. END where the grid is full."""
+        occupied = np.asarray(occupied, dtype=bool)
+        last = np.asarray(last, dtype=np.int64)
+        n_free = self.grid.n - int(occupied[0].sum())
+        if n_free == 0:
+            return np.full(len(occupied), END)
+        per_pass = max(1, ROLLOUTS_PER_PASS // n_free)
+        return np.concatenate([self._choose(occupied[k:k + per_pass], last[k:k + per_pass], n_free)
+                               for k in range(0, len(occupied), per_pass)])
+
+    def _choose(self, occupied: np.ndarray, last: np.ndarray, n_free: int) -> np.ndarray:
+        batch = len(occupied)
+        q, immediate, free = self._q_values(occupied, last, n_free)
+        refine = min(self.refine, n_free) if n_free > 1 else 0
+        if refine:
+            # Look one step deeper from the most promising candidates only.
+            top = np.sort(np.argsort(-q, axis=1, kind="stable")[:, :refine], axis=1)   # [B, k]
+            rows = np.repeat(np.arange(batch), refine)
+            candidates = free[rows, top.ravel()]
+            after = occupied[rows].copy()
+            after[np.arange(len(rows)), candidates] = True
+            deeper, _, _ = self._q_values(after, candidates, n_free - 1)
+            q_top = (immediate[rows, top.ravel()] + self.gamma * deeper.max(axis=1)
+                     ).reshape(batch, refine)
+            best = np.argmax(q_top >= q_top.max(axis=1, keepdims=True) - TIE_TOLERANCE, axis=1)
+            return free[np.arange(batch), top[np.arange(batch), best]]
+        best = np.argmax(q >= q.max(axis=1, keepdims=True) - TIE_TOLERANCE, axis=1)
+        return free[np.arange(batch), best]
+
+    def _q_values(self, occupied: np.ndarray, last: np.ndarray, n_free: int):
+        """One-step look-ahead with greedy rollouts: Q, R and the free locations, all [B, r]."""
+        batch = len(occupied)
+        free = np.nonzero(~occupied)[1].reshape(batch, n_free)
+        immediate = self._rewards(occupied, last, free)
+        # One rollout per (state, candidate), starting in the state after the candidate.
+        after = np.repeat(occupied, n_free, axis=0)
+        after[np.arange(batch * n_free), free.ravel()] = True
+        future = self._greedy_return(after, free.ravel().copy())
+        return immediate + self.gamma * future.reshape(batch, n_free), immediate, free
+
+    def _greedy_return(self, occupied: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """sum_{t<H} gamma^t R(s_t, greedy) from each state; ``occupied`` is advanced in place."""
+        total = np.zeros(len(occupied))
+        n_free = self.grid.n - int(occupied[0].sum())
+        rows = np.arange(len(occupied))
+        discount = 1.0
+        for _ in range(min(self.horizon, n_free)):
+            free = np.nonzero(~occupied)[1].reshape(len(occupied), n_free)
+            reward = self._rewards(occupied, last, free)
+            best = np.argmax(reward, axis=1)
+            total += discount * reward[rows, best]
+            discount *= self.gamma
+            last = free[rows, best]
+            occupied[rows, last] = True
+            n_free -= 1
+        return total
+
+    def _rewards(self, occupied: np.ndarray, last: np.ndarray, free: np.ndarray) -> np.ndarray:
+        """R(s, a) [B, r] for each state's free locations."""
+        batch, n_free = free.shape
+        tables = MaskTables(self.grid, occupied)
+        rows = np.repeat(np.arange(batch), n_free)
+        codes = feature_codes(tables, rows, np.repeat(last, n_free), free.ravel())
+        return self._lookup[codes].reshape(batch, n_free)
+
+    def _state_of(self, placed: Sequence[int]) -> tuple[np.ndarray, int]:
+        if not placed:
+            raise ValueError("a state needs at least one placed location")
+        occupied = np.zeros(self.grid.n, dtype=bool)
+        for location in placed:
+            if not 0 <= location < self.grid.n:
+                raise ValueError(f"location {location} is outside the {self.grid} grid")
+            if occupied[location]:
+                raise ValueError(f"location {location} is placed twice")
+            occupied[location] = True
+        return occupied, int(placed[-1])
