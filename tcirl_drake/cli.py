@@ -15,14 +15,15 @@ from pathlib import Path
 
 from tcirl_drake.learning.constraints import ConstraintError
 from tcirl_drake.learning.demo_log import DemoLogError, read_demonstration_logs
-from tcirl_drake.learning.maxent_irl import IrlError, IrlSettings
+from tcirl_drake.learning.maxent_irl import IrlError
 from tcirl_drake.learning.mdp import MdpTooLarge
 from tcirl_drake.learning.model import (PLANNERS, LearningSettings, extend_task_model,
                                         learn_task_model)
 from tcirl_drake.learning.planning import END
+from tcirl_drake.main_job import run_scenario
 from tcirl_drake.report import (constraints_text, counts_text, extension_text, model_json,
                                 plain, table1_rows, table1_text)
-from tcirl_drake.scenario import Scenario, ScenarioError, load_scenario
+from tcirl_drake.scenario import ScenarioError, load_scenario
 from tcirl_drake.task.grid import AssemblyGrid, GridError
 from tcirl_drake.task.rules import RuleError
 from tcirl_drake.task.stock import StockError
@@ -39,12 +40,6 @@ class CliError(Exception):
     """A usage problem found by the command line itself."""
 
 
-def learning_settings(scenario: Scenario) -> LearningSettings:
-    le = scenario.learning
-    return LearningSettings(le.p_he, le.gamma, le.planner,
-                            IrlSettings(le.irl_l2, le.irl_tolerance, le.irl_max_iterations))
-
-
 def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out) if args.out else Path("out") / (scenario.name or Path(args.scenario).stem)
@@ -54,10 +49,9 @@ def _cmd_run(args) -> int:
     print(f"Scenario {scenario.source}: teach on {demo_grid} x{scenario.teaching.demonstrations}, "
           f"collaborate on {collab_grid}; output in {out}/")
     started = time.perf_counter()
-    if args.scripted:
-        model, extended, record, log_paths, timing = _run_scripted(scenario, out)
-    else:
-        model, extended, record, log_paths, timing = _run_simulated(scenario, out, args)
+    result = run_scenario(scenario, out, scripted=args.scripted, meshcat=not args.no_meshcat)
+    model, extended, record, log_paths, timing, files = (
+        result.model, result.extended, result.record, result.log_paths, result.timing, result.files)
     elapsed = time.perf_counter() - started
     print()
     print(constraints_text(model))
@@ -75,14 +69,18 @@ def _cmd_run(args) -> int:
     for phase, t in timing.items():
         print(f"Timing, {phase}: {t}")
     print(f"Wall time in all: {elapsed:.1f} s")
+    for path in files:
+        print(f"Wrote {path}")
     report = {"scenario": scenario.source, "mode": "scripted" if args.scripted else "simulated",
               "model": model_json(model),
               "collaboration": {"grid": str(collab_grid), "initial": list(record.initial),
                                 "table1": table1_rows(collab_grid, record.steps),
                                 "final": list(record.final_placed),
+                                "final_parts": record.final_parts,
                                 "stopped": record.stopped_reason,
                                 "counts": {k: list(v) for k, v in counts.items()}},
               "demonstration_logs": [str(p) for p in log_paths],
+              "files": [str(p) for p in files],
               "timing": timing, "wall_s": elapsed}
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -94,66 +92,23 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _run_scripted(scenario: Scenario, out: Path):
-    from tcirl_drake.learning.scripted import ScriptedPerson
-    from tcirl_drake.scripted_run import TrackerFaults, run_scripted
+def _cmd_table3(args) -> int:
+    from tcirl_drake.table3 import run_suite, table3_text
 
-    teacher, worker = scenario.teaching.human, scenario.collaboration_human
-    person = ScriptedPerson(teacher.style(), teacher.attribute_rules(), teacher.tool_hand,
-                            error_rate=teacher.error_rate)
-    collaborator = ScriptedPerson(worker.style(), worker.attribute_rules(), worker.tool_hand)
-    sensor = scenario.sensor
-    tracker = TrackerFaults(sensor.rate_hz, sensor.dropout_rate, sensor.misidentification_rate)
-    workcell = scenario.workcell
-    catalogue = workcell.catalogue()
-    print("Teaching phase: scripted demonstrations (no physics) with the scenario's tracker faults")
+    sizes = [AssemblyGrid.parse(size) for size in args.sizes.split(",")]
+    mode = "scripted (no physics)" if args.scripted else "simulated in Drake"
+    print(f"Table III suite from {args.folder}/, {mode}, on {', '.join(map(str, sizes))}")
     started = time.perf_counter()
-    run = run_scripted(person, scenario.teaching.grid.grid(), scenario.collaboration.grid.grid(),
-                       catalogue, workcell.stack_placement().stock(catalogue), workcell.arm_homes(),
-                       scenario.teaching.demonstrations, learning_settings(scenario),
-                       scenario.collaboration.human_first_placements, out, tracker,
-                       scenario.random_seed, collaborator)
-    for path in run.log_paths:
-        print(f"  wrote {path}")
-    timing = {"scripted run": f"{time.perf_counter() - started:.3f} s wall"}
-    return run.model, run.extended, run.record, run.log_paths, timing
-
-
-def _run_simulated(scenario: Scenario, out: Path, args):
-    from tcirl_drake.simulated_run import PhaseTiming, simulate_collaboration, simulate_teaching
-
-    catalogue = scenario.workcell.catalogue()
-    meshcat = None
-    if not args.no_meshcat:
-        from pydrake.geometry import Meshcat, MeshcatParams
-        from tcirl_drake.station import frame_workcell
-        meshcat = Meshcat(MeshcatParams(host="localhost"))
-        frame_workcell(meshcat)
-        print(f"Meshcat (collaboration phase, live): {meshcat.web_url()}")
-    say = lambda text: print(text, flush=True)  # noqa: E731
-    say("Teaching phase (simulated):")
-    teaching = PhaseTiming()
-    logs, paths = simulate_teaching(scenario, out, say, teaching)
-    started = time.perf_counter()
-    logs = read_demonstration_logs(paths)   # learn from the files, as a user's logs would be
-    model = learn_task_model(logs, learning_settings(scenario), catalogue.part_kinds)
-    extended = extend_task_model(model, scenario.collaboration.grid.grid())
-    learn_s = time.perf_counter() - started
-    say(f"Learned and extended in {learn_s * 1e3:.0f} ms")
-    say("Collaboration phase (simulated):")
-    collaboration = PhaseTiming()
-    record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
-    for object_id, arm, reason in workcell.controller.failures:
-        say(f"  could not deliver {object_id}: {reason}")
-    if meshcat is not None:
-        replay = out / scenario.visualization.replay_file
-        replay.write_text(meshcat.StaticHtml())
-        say(f"Replay of the collaboration: {replay}")
-    timing = {phase: f"{t.wall_s:.1f} s wall, {t.simulated_s:.1f} s simulated, real-time factor "
-                     f"{t.real_time_factor:.2f}"
-              for phase, t in (("teaching", teaching), ("collaboration", collaboration))}
-    timing["learning"] = f"{learn_s * 1e3:.0f} ms"
-    return model, extended, record, paths, timing
+    rows = run_suite(Path(args.folder), sizes, args.scripted, Path(args.out),
+                     lambda text: print(text, flush=True))
+    print()
+    print(table3_text(rows, sizes))
+    print(f"Wall time in all: {time.perf_counter() - started:.1f} s")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(plain([vars(r) for r in rows]), indent=2) + "\n")
+        print(f"Report written to {args.json}")
+    return 0
 
 
 def _parse_after(text: str | None, grid: AssemblyGrid) -> list[int]:
@@ -273,6 +228,14 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--planner", choices=PLANNERS, default="auto",
                        help="exact value iteration, receding-horizon, or chosen by grid size")
     learn.set_defaults(func=_cmd_learn)
+    table3 = sub.add_parser("table3", help="run the Table III suite and print the table")
+    table3.add_argument("folder", nargs="?", default="scenarios/table3",
+                        help="folder of scenario files, one per process and hand preference")
+    table3.add_argument("--sizes", default="2x5,4x3", help="collaboration sizes (HxW, comma-separated)")
+    table3.add_argument("--scripted", action="store_true", help="no physics (seconds, not hours)")
+    table3.add_argument("--out", default="out/table3", help="output folder of the runs")
+    table3.add_argument("--json", help="also write the rows as JSON to this file")
+    table3.set_defaults(func=_cmd_table3)
     show = sub.add_parser("show", help="serve the scenario's workcell in Meshcat")
     show.add_argument("scenario", help="scenario YAML file")
     show.add_argument("--html", help="write a self-contained static page instead of serving")

@@ -64,6 +64,8 @@ def table1_rows(grid, steps) -> list[dict[str, Any]]:
                "prediction": step.predicted,
                "prediction_label": grid.label(step.predicted) if step.predicted != END else "-1 (end)",
                "wanted": step.wanted}
+        if step.predicted_at_s is not None:
+            row["predicted_at_s"] = round(step.predicted_at_s, 3)
         if isinstance(step.outcome, Assistance):
             row["part"] = {"arm": step.outcome.part.arm, "object": step.outcome.part.object_id,
                            "kind": step.outcome.part.kind.short, "hand": step.outcome.part.hand}

@@ -62,6 +62,7 @@ class HumanConfig:
     tool_hand: str = "left"
     rules: list[RuleConfig] = field(default_factory=list)
     error_rate: float = 0.0
+    deviation_rate: float = 0.0
 
     def style(self) -> WorkingStyle:
         return WorkingStyle(self.order, self.line_order, self.direction, self.snake)
@@ -311,8 +312,9 @@ def check_scenario(s: Scenario) -> None:
             raise _fail(s, name, str(e)) from None
         if human.tool_hand not in ("left", "right"):
             raise _fail(s, f"{name}.tool_hand", f"must be left or right, not {human.tool_hand!r}")
-        if not 0.0 <= human.error_rate <= 1.0:
-            raise _fail(s, f"{name}.error_rate", f"must be between 0 and 1, not {human.error_rate}")
+        for rate in ("error_rate", "deviation_rate"):
+            if not 0.0 <= getattr(human, rate) <= 1.0:
+                raise _fail(s, f"{name}.{rate}", f"must be between 0 and 1, not {getattr(human, rate)}")
         _check_stock_fills(s, name, rules, grid)
     _check_learning(s)
     _check_sensor(s)
@@ -326,26 +328,37 @@ def check_scenario(s: Scenario) -> None:
 
 def _check_stock_fills(s: Scenario, name: str, rules: AttributeRules, grid: AssemblyGrid) -> None:
     """Every demonstration and the collaboration start on a full stock: each needs, per
-    location, a part kind that the rules allow, and enough of them."""
+    location, a part kind that the rules allow and a fastener of that part's type, and
+    enough of both. Parts are chosen greedily, preferring types with fasteners to spare."""
     catalogue = s.workcell.catalogue()
-    used: dict = {}
+    fasteners_left: dict[str, int] = {}
+    for tool in catalogue.tools:
+        fasteners_left[tool.kind.type] = fasteners_left.get(tool.kind.type, 0) + 1
+    used: set[str] = set()
     for location in range(grid.n):
         try:
             allowed = [o for o in catalogue.parts if rules.allows(grid, location, o.kind)]
         except RuleError as e:
             raise _fail(s, f"{name}.rules", str(e)) from None
-        free = [o for o in allowed if used.get(o.id) is None]
+        free = [o for o in allowed if o.id not in used]
+        need = rules.required(grid, location)
+        what = ", ".join(f"{a} {v}" for a, v in need.items()) or "any"
         if not free:
-            need = rules.required(grid, location)
-            what = ", ".join(f"{a} {v}" for a, v in need.items()) or "any"
             raise _fail(s, f"{name}.rules",
                         f"the stock cannot fill the {grid} task: location {grid.label(location)} "
                         f"needs a part with {what} and "
                         + ("none is left" if allowed else "the stock has no such part"))
-        used[free[0].id] = location
-    if len(catalogue.tools) < grid.n:
-        raise _fail(s, "workcell.fasteners_per_type",
-                    f"{len(catalogue.tools)} fasteners cannot fill the {grid.n} locations of {grid}")
+        fastened = [o for o in free if fasteners_left.get(o.kind.get("shape"), 0) > 0]
+        if not fastened:
+            shapes = sorted({o.kind.get("shape") for o in free})
+            raise _fail(s, f"{name}.rules",
+                        f"the stock cannot fill the {grid} task: location {grid.label(location)} "
+                        f"needs a part with {what}, and the fasteners its parts take "
+                        f"({', '.join(shapes)}) are used up by the locations before it "
+                        f"(workcell.fasteners_per_type is {s.workcell.fasteners_per_type})")
+        part = max(fastened, key=lambda o: fasteners_left[o.kind.get("shape")])
+        used.add(part.id)
+        fasteners_left[part.kind.get("shape")] -= 1
 
 
 def _check_learning(s: Scenario) -> None:

@@ -40,6 +40,7 @@ class AssistStep:
     tool_correct: bool = False
     part_hand_correct: bool = False
     tool_hand_correct: bool = False
+    predicted_at_s: float | None = None   # simulated time of the prediction (simulated runs)
 
 
 @dataclass
@@ -48,6 +49,7 @@ class CollaborationRecord:
     initial: tuple[int, ...]
     steps: list[AssistStep] = field(default_factory=list)
     final_placed: tuple[int, ...] = ()
+    final_parts: dict[int, str] = field(default_factory=dict)   # location -> part (simulated)
     stopped_reason: str | None = None
 
     def counts(self) -> dict[str, tuple[int, int]]:
@@ -63,7 +65,12 @@ class CollaborationRecord:
 
 
 def collaborate(extended: ExtendedTaskModel, person: ScriptedPerson, stock: Stock,
-                arm_homes: Mapping[str, tuple], human_first: int = 2) -> CollaborationRecord:
+                arm_homes: Mapping[str, tuple], human_first: int = 2,
+                rng: np.random.Generator | None = None) -> CollaborationRecord:
+    """The robot predicts from the placements it has observed; the person places where
+    their style says, or (``person.deviation_rate``, drawn from ``rng``) at another free
+    location with a part of their own. An offer is taken only if it fits where the person
+    is working, so nothing is handed over that cannot go there."""
     grid = extended.grid
     order = person.style.placement_order(grid)
     placed = list(order[:human_first])
@@ -73,6 +80,10 @@ def collaborate(extended: ExtendedTaskModel, person: ScriptedPerson, stock: Stoc
     while len(placed) < grid.n:
         predicted = extended.predict(placed)
         wanted = person.style.next_location(grid, placed)
+        others = [a for a in range(grid.n) if a not in placed and a != wanted]
+        if rng is not None and person.deviation_rate and others and \
+                rng.random() < person.deviation_rate:
+            wanted = others[rng.integers(len(others))]
         outcome = extended.assist(predicted, stock, arm_homes) if predicted != END else None
         step = AssistStep(tuple(placed), predicted, wanted, outcome)
         record.steps.append(step)
@@ -144,5 +155,5 @@ def run_scripted(person: ScriptedPerson, demo_grid: AssemblyGrid, collab_grid: A
                  for k, log in enumerate(logs)]
     model = learn_task_model(logs, settings, catalogue.part_kinds)
     extended = extend_task_model(model, collab_grid)
-    record = collaborate(extended, collaborator or person, stock, arm_homes, human_first)
+    record = collaborate(extended, collaborator or person, stock, arm_homes, human_first, rng)
     return ScriptedRun(logs, paths, model, extended, record)

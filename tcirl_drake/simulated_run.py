@@ -20,6 +20,7 @@ from tcirl_drake.learning.assistance import Assistance, NoAssistance
 from tcirl_drake.learning.demo_log import DemonstrationLog, write_demonstration_log
 from tcirl_drake.learning.model import END, ExtendedTaskModel
 from tcirl_drake.learning.scripted import same_shape_tool
+from tcirl_drake.prediction_marker import PredictionMarker
 from tcirl_drake.scenario import Scenario
 from tcirl_drake.scripted_run import AssistStep, CollaborationRecord
 from tcirl_drake.simulation import Workcell, build_workcell, run
@@ -93,6 +94,7 @@ class _Observer:
 
     workcell: Workcell
     record: CollaborationRecord
+    marker: PredictionMarker | None = None
     open_step: AssistStep | None = None
     commands: dict = field(default_factory=dict)
 
@@ -100,14 +102,20 @@ class _Observer:
         policy = workcell.policy
         command = policy.GetOutputPort("command").Eval(policy.GetMyContextFromRoot(workcell.context))
         placed = workcell.task_state().placed
+        t = workcell.context.get_time()
         if self.open_step is not None and len(placed) > len(self.open_step.placed_before):
             self._close(placed)
+            if self.marker is not None:
+                self.marker.hide(t)
         if command.prediction is not None and command.placed == placed and \
                 placed not in self.commands:
             self.commands[placed] = command
             if command.prediction != END:
-                self.open_step = AssistStep(placed, command.prediction, None, command.outcome)
+                self.open_step = AssistStep(placed, command.prediction, None, command.outcome,
+                                            predicted_at_s=t)
                 self.record.steps.append(self.open_step)
+                if self.marker is not None:
+                    self.marker.show(command.prediction, t)
             if isinstance(command.outcome, NoAssistance):
                 self.record.stopped_reason = command.outcome.reason
 
@@ -136,7 +144,11 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
     workcell = build_workcell(scenario, grid, scenario.collaboration_human, model=extended,
                               human_first=first, meshcat=meshcat)
     record = CollaborationRecord(grid, ())
-    observer = _Observer(workcell, record)
+    marker = None
+    if meshcat is not None:
+        meshcat.StartRecording(set_visualizations_while_recording=True)
+        marker = PredictionMarker(meshcat, scenario.workcell.grid_placement(), grid)
+    observer = _Observer(workcell, record, marker)
     report = _placement_progress(progress, "collaboration", grid.n)
 
     def watch(w: Workcell) -> None:
@@ -147,8 +159,6 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
         return _human_done(w, grid.n) or record.stopped_reason is not None and w.human.idle(
             w.human.GetMyContextFromRoot(w.context))
 
-    if meshcat is not None:
-        meshcat.StartRecording(set_visualizations_while_recording=False)
     result = run(workcell, finished, grid.n * SECONDS_PER_PLACEMENT, chunk=0.05, progress=watch)
     timing.add(result)
     if result["failed"]:
@@ -159,6 +169,7 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
     placed = workcell.task_state().placed
     record.initial = tuple(placed[:first])
     record.final_placed = tuple(placed)
+    record.final_parts = dict(workcell.task_state().parts)
     if len(placed) < grid.n and record.stopped_reason is None:
         record.stopped_reason = (f"the time limit of {grid.n * SECONDS_PER_PLACEMENT:.0f} s "
                                  f"simulated was reached with {len(placed)} of {grid.n} placed")

@@ -83,7 +83,9 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         person = builder.AddSystem(SimulatedHuman(
             scene, grid, scenario.workcell.grid_placement(), shoulders, home, rest,
             human.style(), human.attribute_rules(), same_shape_tool, human.tool_hand,
-            fetch_all=fetch_all, human_first=human_first, variety=variety))
+            fetch_all=fetch_all, human_first=human_first, variety=variety,
+            error_rate=human.error_rate, deviation_rate=human.deviation_rate,
+            seed=scenario.random_seed))
         poses = plant.get_body_poses_output_port()
         for system in (sensor, estimator, person):
             builder.Connect(poses, system.GetInputPort("body_poses"))

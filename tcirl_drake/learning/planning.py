@@ -13,7 +13,8 @@ from typing import Sequence
 
 import numpy as np
 
-from tcirl_drake.learning.features import GridGeometry, StepBatch, rewards
+from tcirl_drake.learning.features import (GridGeometry, MaskTables, StepBatch, occupancy, rewards,
+                                          step_rewards)
 from tcirl_drake.learning.mdp import STEPS_PER_PASS, ConstraintGuidedMDP
 
 END = -1  # the action "stop": the grid is full (Table I's "-1 (end)")
@@ -25,6 +26,7 @@ class ValueFunction:
     gamma: float
     value: np.ndarray    # V[mask, l]; terminal and invalid entries are 0
     policy: np.ndarray   # a*[mask, l] (eq. 23); END for full grids and invalid entries
+    weights: np.ndarray  # W of R = W^T f (eq. 17)
 
     @property
     def description(self) -> str:
@@ -38,6 +40,18 @@ class ValueFunction:
 
     def choose_after(self, placed: Sequence[int]) -> int:
         return self.choose(*self.mdp.state_of(placed))
+
+    def q_values(self, placed: Sequence[int]) -> dict[int, float]:
+        """Q(s, a) = R(s, a) + gamma V(s') of every free location a after ``placed``."""
+        mask, last = self.mdp.state_of(placed)
+        free = np.array([a for a in range(self.mdp.n) if not mask >> a & 1], dtype=np.int64)
+        if not len(free):
+            return {}
+        tables = MaskTables(self.mdp.grid, occupancy(self.mdp.grid, np.array([mask])))
+        r = step_rewards(tables, np.zeros(len(free), np.int64), np.full(len(free), last), free,
+                         self.weights)
+        q = r + self.gamma * self.value[mask | (np.int64(1) << free), free]
+        return {int(a): float(v) for a, v in zip(free, q)}
 
     def rollout(self, placed: Sequence[int]) -> list[int]:
         """The locations the policy would fill, one after another, from ``placed``."""
@@ -95,4 +109,4 @@ def value_iteration(mdp: ConstraintGuidedMDP, weights: np.ndarray, gamma: float,
             if sum(b.n_steps for b in pending) >= STEPS_PER_PASS:
                 back_up()
     back_up()
-    return ValueFunction(mdp, gamma, value, policy)
+    return ValueFunction(mdp, gamma, value, policy, np.asarray(weights, dtype=float))

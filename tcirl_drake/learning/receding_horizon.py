@@ -62,6 +62,16 @@ class RecedingHorizonPlanner:
         occupied, last = self._state_of(placed)
         return int(self.choose_many(occupied[None], np.array([last]))[0])
 
+    def q_values(self, placed: Sequence[int]) -> dict[int, float]:
+        """The estimated Q(s, a) (look-ahead with greedy rollouts, before refinement) of
+        every free location a after ``placed``."""
+        occupied, last = self._state_of(placed)
+        n_free = self.grid.n - int(occupied.sum())
+        if not n_free:
+            return {}
+        q, _, free = self._q_values(occupied[None], np.array([last]), n_free)
+        return {int(a): float(v) for a, v in zip(free[0], q[0])}
+
     def rollout(self, placed: Sequence[int]) -> list[int]:
         """The locations the planner would fill, one after another, from ``placed``."""
         occupied, last = self._state_of(placed)

@@ -34,6 +34,8 @@ class ScriptedPerson:
     tool_hand: str = "left"                 # the hand that holds the fastener
     fits: Callable[[PartKind, ToolKind], bool] = same_shape_tool
     error_rate: float = 0.0                 # chance per step of a wrong part or swapped hands
+    deviation_rate: float = 0.0             # collaboration: chance per step of working
+                                            # somewhere else than the style says
     reach_s: float = 0.6                    # hands empty, going to the stack
     carry_s: float = 1.2                    # part and fastener in hand
     return_s: float = 0.5                   # hands empty, back to the work home

@@ -20,7 +20,7 @@ class Motion:
     duration: float
 
     @staticmethod
-    def timed(q0, q1, t0: float, velocity_limits, speed_fraction: float = 0.5,
+    def timed(q0, q1, t0: float, velocity_limits, speed_fraction: float = 0.7,
               min_duration: float = 0.2) -> "Motion":
         q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
         limits = speed_fraction * np.asarray(velocity_limits, float)

@@ -46,7 +46,7 @@ LIFT = 0.10
 # hands over the work (and over what the robot holds out) instead of sweeping through it.
 TRAVEL_HEIGHT = 0.30
 TRAVEL_FROM = 0.12                # horizontal distance (m) above which a move travels
-HAND_SPEED = 0.5                  # m/s, peak, per slide axis
+HAND_SPEED = 0.8                  # m/s, peak, per slide axis (people reach at about 1 m/s)
 OFFER_SPEED = 0.01                # a robot-held object slower than this is being offered
 PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
                                   # how long to wait for the other object
@@ -79,7 +79,8 @@ class SimulatedHuman(LeafSystem):
                  resting_heights: dict[str, float], style: WorkingStyle, rules: AttributeRules,
                  fits: Callable[[PartKind, ToolKind], bool], tool_hand: str = "left",
                  fetch_all: bool = False, human_first: int = 2, rate_hz: float = 50.0,
-                 variety: int = 0):
+                 variety: int = 0, error_rate: float = 0.0, deviation_rate: float = 0.0,
+                 seed: int = 0):
         super().__init__()
         self._scene, self._grid, self._placement = scene, grid, placement
         self._shoulder = {h: np.asarray(shoulders[h], float) for h in HANDS}
@@ -90,6 +91,9 @@ class SimulatedHuman(LeafSystem):
         self.part_hand = "right" if tool_hand == "left" else "left"
         self._fetch_all, self._first = fetch_all, human_first
         self._variety = variety       # shifts which fitting kind is taken (e.g. per demonstration)
+        self._error_rate, self._deviation_rate, self._seed = error_rate, deviation_rate, seed
+        self.mistakes: list[tuple[float, int]] = []          # (t, location) wrong part placed
+        self.deviations: list[tuple[float, int, int]] = []   # (t, style's location, chosen)
         self.refused: list[tuple[float, str, int]] = []      # (t, object, location)
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._robot = self.DeclareAbstractInputPort("robot_grasp", AbstractValue.Make((None, None)))
@@ -150,12 +154,20 @@ class SimulatedHuman(LeafSystem):
         return [HumanStep("move", h, self._home_q[3 * k:3 * k + 3] + self._shoulder[h])
                 for k, h in enumerate(HANDS)]
 
-    def choose_objects(self, poses, location: int, turn: int = 0) -> tuple[str, str] | None:
-        """A part the person's rules allow at ``location`` and its fastener, from the stack.
-        People vary what they pick: the kinds that fit are taken in turn (``turn`` + the
-        person's ``variety``), so demonstrations show several shapes per location."""
+    def _draw(self, purpose: int, turn: int) -> np.random.Generator:
+        """The random source of one decision: fixed by the run's seed, what it is for, the
+        demonstration and the placement, so a run replays identically."""
+        return np.random.default_rng([self._seed, purpose, self._variety, turn])
+
+    def choose_objects(self, poses, location: int, turn: int = 0,
+                       wrong: bool = False) -> tuple[str, str] | None:
+        """A part the person's rules allow at ``location`` (``wrong``: one they do not) and
+        its fastener, from the stack. People vary what they pick: the kinds that fit are
+        taken in turn (``turn`` + the person's ``variety``), so demonstrations show several
+        shapes per location."""
         parts = [k for k, o in sorted(self._scene.objects.items())
-                 if o.is_part and self._on_stack(poses, k) and self._rules.allows(self._grid, location, o.kind)]
+                 if o.is_part and self._on_stack(poses, k)
+                 and self._rules.allows(self._grid, location, o.kind) != wrong]
         kinds = sorted({self._scene.objects[k].kind for k in parts})
         if kinds:
             first = kinds[(turn + self._variety) % len(kinds)]
@@ -194,8 +206,20 @@ class SimulatedHuman(LeafSystem):
         location = self._style.next_location(self._grid, placed)
         if location is None:
             return s
-        if self._fetch_all or len(placed) < self._first:
-            return self._fetch_both(s, poses, location, len(placed))
+        turn = len(placed)
+        if self._fetch_all or turn < self._first:
+            wrong = self._fetch_all and self._draw(0, turn).random() < self._error_rate
+            if wrong and (t, location) not in self.mistakes[-1:]:
+                self.mistakes.append((t, location))
+            return self._fetch_both(s, poses, location, turn, wrong)
+        others = [a for a in range(self._grid.n) if a not in placed and a != location]
+        draw = self._draw(1, turn)
+        if others and draw.random() < self._deviation_rate:
+            # Work somewhere else this time, with a part and fastener of one's own.
+            chosen = others[draw.integers(len(others))]
+            if not self.deviations or self.deviations[-1][1:] != (location, chosen):
+                self.deviations.append((t, location, chosen))
+            return self._fetch_both(s, poses, chosen, turn)
         offer, seen = self._offered(poses, context, dict(s.seen))
         s = replace(s, seen=tuple(seen.items()))
         if offer is None:
@@ -217,9 +241,10 @@ class SimulatedHuman(LeafSystem):
                  HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, approach)]
         return replace(s, steps=tuple(steps), index=0, goal=location)
 
-    def _fetch_both(self, s: HumanState, poses, location: int, turn: int) -> HumanState:
+    def _fetch_both(self, s: HumanState, poses, location: int, turn: int,
+                    wrong: bool = False) -> HumanState:
         """Plan to fetch a fitting part and its fastener from the stack for ``location``."""
-        chosen = self.choose_objects(poses, location, turn)
+        chosen = self.choose_objects(poses, location, turn, wrong)
         if chosen is None:
             return s
         part, tool = chosen
@@ -291,7 +316,7 @@ class SimulatedHuman(LeafSystem):
                     step = s.steps[s.index]
                 if s.motion is None:
                     target = self._q_for(s.q, step.hand, step.target)
-                    s = replace(s, motion=Motion.timed(s.q, target, t, np.full(6, HAND_SPEED / 1.5),
+                    s = replace(s, motion=Motion.timed(s.q, target, t, np.full(6, HAND_SPEED),
                                                        speed_fraction=1.0))
                 if t < s.motion.t1:
                     return s

@@ -1,0 +1,121 @@
+"""The main job: one scenario from teaching to the collaboration's report (issue 5).
+
+``run_scenario`` runs it in simulation (teaching, learning from the written logs,
+extension, collaboration, each in Drake) or scripted (no physics, seconds), and writes the
+demonstration logs, the plots and, with Meshcat, the replay into the output folder.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tcirl_drake.learning.demo_log import read_demonstration_logs
+from tcirl_drake.learning.maxent_irl import IrlSettings
+from tcirl_drake.learning.model import (ExtendedTaskModel, LearningSettings, TaskModel,
+                                        extend_task_model, learn_task_model)
+from tcirl_drake.plots import plot_plan, plot_timeline
+from tcirl_drake.scenario import Scenario
+from tcirl_drake.scripted_run import CollaborationRecord
+
+
+@dataclass
+class RunResult:
+    model: TaskModel
+    extended: ExtendedTaskModel
+    record: CollaborationRecord
+    log_paths: list[Path]
+    timing: dict[str, Any]
+    files: list[Path] = field(default_factory=list)
+
+
+def run_scenario(scenario: Scenario, out: Path, scripted: bool = False,
+                 meshcat: bool = True) -> RunResult:
+    out.mkdir(parents=True, exist_ok=True)
+    if scripted:
+        result = RunResult(*_run_scripted(scenario, out))
+    else:
+        result = RunResult(*_run_simulated(scenario, out, meshcat))
+    if result.record.initial:
+        result.files.insert(0, plot_plan(result.extended, list(result.record.initial),
+                                         out / "plan.png"))
+    return result
+
+
+def learning_settings(scenario: Scenario) -> LearningSettings:
+    le = scenario.learning
+    return LearningSettings(le.p_he, le.gamma, le.planner,
+                            IrlSettings(le.irl_l2, le.irl_tolerance, le.irl_max_iterations))
+
+
+def _run_scripted(scenario: Scenario, out: Path):
+    from tcirl_drake.learning.scripted import ScriptedPerson
+    from tcirl_drake.scripted_run import TrackerFaults, run_scripted
+
+    teacher, worker = scenario.teaching.human, scenario.collaboration_human
+    person = ScriptedPerson(teacher.style(), teacher.attribute_rules(), teacher.tool_hand,
+                            error_rate=teacher.error_rate)
+    collaborator = ScriptedPerson(worker.style(), worker.attribute_rules(), worker.tool_hand,
+                                  deviation_rate=worker.deviation_rate)
+    sensor = scenario.sensor
+    tracker = TrackerFaults(sensor.rate_hz, sensor.dropout_rate, sensor.misidentification_rate)
+    workcell = scenario.workcell
+    catalogue = workcell.catalogue()
+    print("Teaching phase: scripted demonstrations (no physics) with the scenario's tracker faults")
+    started = time.perf_counter()
+    run = run_scripted(person, scenario.teaching.grid.grid(), scenario.collaboration.grid.grid(),
+                       catalogue, workcell.stack_placement().stock(catalogue), workcell.arm_homes(),
+                       scenario.teaching.demonstrations, learning_settings(scenario),
+                       scenario.collaboration.human_first_placements, out, tracker,
+                       scenario.random_seed, collaborator)
+    for path in run.log_paths:
+        print(f"  wrote {path}")
+    timing = {"scripted run": f"{time.perf_counter() - started:.3f} s wall"}
+    return run.model, run.extended, run.record, run.log_paths, timing, []
+
+
+def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
+    from tcirl_drake.simulated_run import PhaseTiming, simulate_collaboration, simulate_teaching
+
+    catalogue = scenario.workcell.catalogue()
+    meshcat = None
+    if with_meshcat:
+        from pydrake.geometry import Meshcat, MeshcatParams
+        from tcirl_drake.station import frame_workcell
+        meshcat = Meshcat(MeshcatParams(host="localhost"))
+        frame_workcell(meshcat)
+        print(f"Meshcat (collaboration phase, live): {meshcat.web_url()}")
+    say = lambda text: print(text, flush=True)  # noqa: E731
+    say("Teaching phase (simulated):")
+    teaching = PhaseTiming()
+    logs, paths = simulate_teaching(scenario, out, say, teaching)
+    started = time.perf_counter()
+    logs = read_demonstration_logs(paths)   # learn from the files, as a user's logs would be
+    model = learn_task_model(logs, learning_settings(scenario), catalogue.part_kinds)
+    extended = extend_task_model(model, scenario.collaboration.grid.grid())
+    learn_s = time.perf_counter() - started
+    say(f"Learned and extended in {learn_s * 1e3:.0f} ms")
+    say("Collaboration phase (simulated):")
+    collaboration = PhaseTiming()
+    record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
+    for object_id, arm, reason in workcell.controller.failures:
+        say(f"  could not deliver {object_id}: {reason}")
+    files = [_timeline(workcell, out / "timeline.png", f"collaboration on {extended.grid}")]
+    if meshcat is not None:
+        replay = out / scenario.visualization.replay_file
+        replay.write_text(meshcat.StaticHtml())
+        files.append(replay)
+    timing = {phase: f"{t.wall_s:.1f} s wall, {t.simulated_s:.1f} s simulated, real-time factor "
+                     f"{t.real_time_factor:.2f}"
+              for phase, t in (("teaching", teaching), ("collaboration", collaboration))}
+    timing["learning"] = f"{learn_s * 1e3:.0f} ms"
+    return model, extended, record, paths, timing, files
+
+
+def _timeline(workcell, path: Path, title: str) -> Path:
+    estimator = workcell.estimator
+    placements = estimator.GetOutputPort("placements").Eval(estimator.GetMyContextFromRoot(workcell.context))
+    return plot_timeline(workcell.sensor.samples, placements, workcell.controller.started,
+                         workcell.handovers, path, title)
