@@ -20,7 +20,7 @@ def constraints_text(model: TaskModel) -> str:
     for kind in c_obj.part_kinds:
         tool = c_obj.tool_for(kind)
         if kind in c_obj.inferred:
-            how = f"inferred from {c_obj.inferred[kind][1]} (never demonstrated)"
+            how = f"inferred from {c_obj.inferred[kind][1]} (not decided by the demonstrations)"
         elif tool is None:
             how = "unknown: never demonstrated, and no attribute decides it"
         else:
@@ -28,6 +28,9 @@ def constraints_text(model: TaskModel) -> str:
         hands = c_hand.hands_for(kind, tool) if tool else None
         hand_text = f"part -> {hands[0]} hand, fastener -> {hands[1]} hand" if hands else "hands unknown"
         lines.append(f"    {kind.name:18s} -> {tool.name if tool else '?':16s} {how}; {hand_text}")
+    for tool, kind in c_hand.uncertain:
+        lines.append(f"    uncertain hands: {kind.name} + {tool.name} were held the other way round "
+                     f"too rarely to be a preference (eq. 15 vs 1 - p_he); the usual hands are used")
     lines.append("  C_loc (eqs. 12-13, p_he = %.2f):" % model.settings.p_he)
     for location in range(model.demo_grid.n):
         lines.append(f"    {model.demo_grid.label(location):10s} {model.c_loc.describe(location)}")
@@ -116,6 +119,7 @@ def model_json(model: TaskModel) -> dict[str, Any]:
         "c_obj_inferred": {k.name: attr for k, (_, attr) in c_obj.inferred.items()},
         "c_hand": {f"{k.name}+{c_obj.tool_for(k).name}": c_hand.hands_for(k, c_obj.tool_for(k))
                    for k in c_obj.part_kinds if c_obj.tool_for(k)},
+        "c_hand_uncertain": [f"{k.name}+{t.name}" for t, k in c_hand.uncertain],
         "c_loc": [dict(r) for r in model.c_loc.required],
         "c_loc_uncertain": [vars(u) for u in model.c_loc.uncertain],
         "irl": {"weights": dict(model.irl.weight_table()),

@@ -53,14 +53,16 @@ class CollaborationRecord:
     stopped_reason: str | None = None
 
     def counts(self) -> dict[str, tuple[int, int]]:
-        """Table III's "correct / total" for predictions, picks and handovers."""
+        """Table III's "correct / total" for predictions, picks and handovers. A step the
+        stock could not serve (NoAssistance) counts as a prediction but not as a pick: the
+        run's stop reason says why nothing was picked."""
         served = [s for s in self.steps if s.wanted is not None]
         assisted = [s for s in served if isinstance(s.outcome, Assistance)]
         return {
             "prediction": (sum(s.predicted == s.wanted for s in served), len(served)),
-            "pick": (sum(s.part_correct + s.tool_correct for s in assisted), 2 * len(served)),
+            "pick": (sum(s.part_correct + s.tool_correct for s in assisted), 2 * len(assisted)),
             "handover": (sum(s.part_hand_correct + s.tool_hand_correct for s in assisted),
-                         2 * len(served)),
+                         2 * len(assisted)),
         }
 
 

@@ -46,6 +46,7 @@ class Workcell:
     simulator: Simulator | None = None
     held: set = field(default_factory=set)      # active (grasper, object) welds
     handovers: list = field(default_factory=list)
+    handed_over: set = field(default_factory=set)     # (gripper, object) given to a hand
 
     @property
     def context(self):
@@ -146,14 +147,20 @@ def sync_grasps(workcell: Workcell) -> None:
     hands = human.GetOutputPort("grasp").Eval(human.GetMyContextFromRoot(context))
     wanted = {(f"human_{h}", o) for h, o in zip(HANDS, hands) if o is not None}
     in_hands = {o for _, o in wanted}
-    wanted |= {(f"robot_{a}", o) for a, o in zip(("left", "right"), robot)
-               if o is not None and o not in in_hands}
+    claims = {(f"robot_{a}", o) for a, o in zip(("left", "right"), robot) if o is not None}
+    # Once an object has gone from a gripper to a hand, that gripper's claim on it is stale
+    # until the controller lets go: welding it back from wherever the person put it would
+    # pull it across the workcell in one step.
+    workcell.handed_over &= claims
+    wanted |= {c for c in claims if c[1] not in in_hands and c not in workcell.handed_over}
     for pair in workcell.held - wanted:
         workcell.station.set_held(context, *pair, False)
     for pair in wanted - workcell.held:
         if pair[0].startswith("human") and any(g.startswith("robot") and o == pair[1]
                                                for g, o in workcell.held):
             workcell.handovers.append((context.get_time(), pair[1], pair[0]))
+            workcell.handed_over |= {(g, o) for g, o in workcell.held
+                                     if g.startswith("robot") and o == pair[1]}
         workcell.station.set_held(context, *pair, True)
     workcell.held = wanted
 

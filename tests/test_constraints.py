@@ -65,10 +65,19 @@ def test_never_held_kind_gets_its_tool_from_the_deciding_attribute(paper_logs, c
 def test_conflicting_attributes_leave_the_kind_unknown():
     # red hex -> hex and blue square -> square: colour and shape both decide; a red
     # square part gets "square" by shape but "hex" by colour, so it stays unknown.
-    d = _log([("th", "rh")] * 5 + [("ts", "bs")] * 5)
+    d = _log([("th", "rh")] * 5 + [("ts", "bs")] * 5, placements=((0, "rh"), (1, "bs")))
     red_square = PartKind.of(shape="square", colour="red")
     c = learn_object_constraints([d], candidate_parts=[red_square])
     assert c.tool_for(red_square) is None and red_square in c.unknown
+
+
+def test_a_kind_held_but_never_placed_is_not_a_demonstrated_pair():
+    """What a tracker misidentifies as a blue square part, held for a while with a
+    square fastener, was never placed: only the placed red hex counts as demonstrated."""
+    d = _log([("th", "rh")] * 50 + [("ts", "bs")] * 20)
+    c = learn_object_constraints([d])
+    assert c.tool_for(RED_HEX) == HEX
+    assert c.matrix[:, c.part_kinds.index(BLUE_SQ)].sum() == 0
 
 
 def test_no_part_tool_pair_is_a_clear_error():

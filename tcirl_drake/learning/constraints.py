@@ -25,6 +25,7 @@ from tcirl_drake.task.objects import PartKind, ToolKind
 # second; a tracker's misidentified frames are scattered, so they stay far below both.
 MIN_PAIR_SHARE = 0.005
 MIN_SHARE_OF_STRONGEST = 0.1
+CONTESTED_RATIO = 2.0       # strongest tool of a part kind over the next, to decide it
 
 
 def evidence_threshold(probability: np.ndarray, n_demonstrations: int) -> float:
@@ -123,6 +124,13 @@ def learn_object_constraints(logs: list[DemonstrationLog], counts: PairCounts | 
     demonstrated kind, agrees on (e.g. a yellow hex part gets the hex fastener because
     shape determines the tool and colour does not). When they disagree or none applies,
     the kind is listed in ``unknown``.
+
+    When the logs record placements, a kind counts as demonstrated only when a
+    demonstration placed a part of it (the placement events come from the assembly state,
+    not the hand tracker): a tracker that
+    misidentifies what a hand holds can otherwise invent pairs for kinds nobody used.
+    A kind whose strongest tool is less than CONTESTED_RATIO times the next one is not
+    decided by its own evidence either. Both are treated like unseen kinds.
     """
     counts = counts or count_hand_pairs(logs)
     probability = (counts.left_tool + counts.left_part).mean(axis=0)  # eq. 10
@@ -131,13 +139,17 @@ def learn_object_constraints(logs: list[DemonstrationLog], counts: PairCounts | 
         if kind not in part_kinds:
             part_kinds.append(kind)
     part_kinds.sort()
+    placed_kinds = {log.objects[p.part].kind for log in logs for p in log.placements
+                    if p.part in log.objects}
     full = np.zeros((len(counts.tool_kinds), len(part_kinds)))
     for j, kind in enumerate(counts.part_kinds):
-        full[:, part_kinds.index(kind)] = probability[:, j]
+        if kind in placed_kinds or not placed_kinds:   # logs without placements: hands only
+            full[:, part_kinds.index(kind)] = probability[:, j]
     threshold = evidence_threshold(full, len(logs))
     matrix = np.zeros_like(full, dtype=int)
     for j in range(len(part_kinds)):
-        if full[:, j].max() > threshold:
+        first, second = np.sort(full[:, j])[::-1][:2] if len(full) > 1 else (full[0, j], 0.0)
+        if first > threshold and first >= CONTESTED_RATIO * second:
             matrix[int(np.argmax(full[:, j])), j] = 1
     result = ObjectConstraints(part_kinds, list(counts.tool_kinds), full, matrix)
     if not matrix.any():
@@ -184,6 +196,8 @@ class HandConstraints:
     p_part_left: np.ndarray      # eq. 15, P(L = pt_j, R = ts_i)
     matrix: np.ndarray
     inferred: set[tuple[ToolKind, PartKind]] = field(default_factory=set)
+    # pairs whose own evidence disagreed with the person's usual hands too weakly to keep
+    uncertain: list[tuple[ToolKind, PartKind]] = field(default_factory=list)
 
     def hands_for(self, part_kind: PartKind, tool_kind: ToolKind) -> tuple[str, str] | None:
         """(hand for the part, hand for the tool), or None when C_hand is 0."""
@@ -194,13 +208,19 @@ class HandConstraints:
 
 
 def learn_hand_constraints(logs: list[DemonstrationLog], c_obj: ObjectConstraints,
-                           counts: PairCounts | None = None) -> HandConstraints:
+                           counts: PairCounts | None = None, p_he: float = 0.2) -> HandConstraints:
     """Eq. 15 for every pair of C_obj.
 
-    Beyond the paper: a pair of C_obj that was never demonstrated (an inferred tool, or a
-    kind the person never held) gets the hand assignment that all demonstrated pairs
-    share, since a person's handedness does not depend on the part's colour; when the
-    demonstrated pairs disagree it stays 0."""
+    Beyond the paper:
+    - a pair whose hands differ from the person's usual ones (the sign most of the pair
+      evidence has) keeps them only when at least 1 - p_he of the demonstrations that show
+      the pair, and at least two, agree (the spirit of eq. 13): a single placement with
+      the hands swapped is a mistake, not a preference. Such a pair takes the usual hands
+      and is listed in ``uncertain``.
+    - a pair of C_obj that was never demonstrated (an inferred tool, or a kind the person
+      never held) gets the hand assignment that all demonstrated pairs share, since a
+      person's handedness does not depend on the part's colour; when the demonstrated
+      pairs disagree it stays 0."""
     counts = counts or count_hand_pairs(logs)
     shape = (len(c_obj.tool_kinds), len(c_obj.part_kinds))
     p_tool_left, p_part_left = np.zeros(shape), np.zeros(shape)
@@ -219,6 +239,16 @@ def learn_hand_constraints(logs: list[DemonstrationLog], c_obj: ObjectConstraint
     matrix[evident & (p_tool_left > p_part_left)] = 1
     matrix[evident & (p_part_left > p_tool_left)] = -1
     result = HandConstraints(c_obj.part_kinds, c_obj.tool_kinds, p_tool_left, p_part_left, matrix)
+    usual = int(np.sign((p_tool_left - p_part_left)[evident].sum()))
+    if usual:
+        for i, jj in zip(*np.nonzero(evident & (matrix == -usual))):
+            j = counts.part_kinds.index(c_obj.part_kinds[jj])
+            per_demo = counts.left_tool[:, i, j] - counts.left_part[:, i, j]     # [demo]
+            shown = np.abs(per_demo) > 0
+            agree = np.sign(per_demo[shown]) == -usual
+            if shown.sum() < 2 or agree.mean() < 1.0 - p_he:
+                matrix[i, jj] = usual
+                result.uncertain.append((c_obj.tool_kinds[i], c_obj.part_kinds[jj]))
     signs = set(matrix[evident].tolist()) - {0}
     if len(signs) == 1:
         sign = signs.pop()

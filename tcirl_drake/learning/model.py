@@ -59,7 +59,7 @@ def learn_task_model(logs: Sequence[DemonstrationLog], settings: LearningSetting
         raise DemoLogError("no demonstration logs were given")
     counts = count_hand_pairs(logs)
     c_obj = learn_object_constraints(logs, counts, list(candidate_parts))
-    c_hand = learn_hand_constraints(logs, c_obj, counts)
+    c_hand = learn_hand_constraints(logs, c_obj, counts, settings.p_he)
     c_loc = learn_location_constraints(logs, settings.p_he)
     irl = maxent_irl(c_loc.grid, [log.placement_sequence for log in logs], settings.irl)
     return TaskModel(c_loc.grid, c_obj, c_hand, c_loc, irl, settings, len(logs))

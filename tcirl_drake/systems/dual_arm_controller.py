@@ -37,14 +37,6 @@ FINGERS_OPEN, FINGERS_HOLD = 0.025, 0.021
 # After the tracker sees the person holding the object, the gripper keeps it this long so
 # the person's grip is established before it opens (a real robot would feel the pull).
 LET_GO_DELAY = 0.4
-LINE_STEP = 0.06                 # IK waypoints this far apart along a transit line (m)
-
-
-def _points_between(a: np.ndarray, b: np.ndarray):
-    """a, ..., b along the segment, at most LINE_STEP apart."""
-    count = max(1, int(np.ceil(np.linalg.norm(b - a) / LINE_STEP)))
-    for k in range(count + 1):
-        yield a + (b - a) * k / count
 
 
 def ready_point(arm: str) -> tuple[float, float, float]:
@@ -159,49 +151,37 @@ class DualArmController(LeafSystem):
         h = self._grasp_heights[delivery.object_id]
         solve = self._planner.solve
         what = delivery.object_id
-        hx, hy, hz = handover_point(delivery.hand)
-        start = self._planner.tcp_pose(q, arm).translation()
-        to_slot = self._line(arm, q, start, (x, y, TRANSIT_HEIGHT))
-        seed = to_slot[-1] if to_slot else q
-        down = []
+
+        def waypoint(target, seed):
+            """A pose for a better path; skipped (None) when IK finds none."""
+            try:
+                return solve(arm, top_down(target), seed).q
+            except UnreachableTarget:
+                return None
+
+        high = waypoint((x, y, TRANSIT_HEIGHT), q)
+        down, seed = [], q if high is None else high
         for z in np.arange(h + APPROACH_HEIGHT, h, -DESCENT_STEP):   # a vertical line
             seed = solve(arm, top_down((x, y, z)), seed, f"above {what}").q
             down.append(seed)
         at = solve(arm, top_down((x, y, h)), seed, what).q
-        up = down[::-1] + ([to_slot[-1]] if to_slot else [])
-        across = self._line(arm, up[-1], (x, y, TRANSIT_HEIGHT), (hx, hy, TRANSIT_HEIGHT))
-        seed = across[-1] if across else up[-1]
-        handover = solve(arm, top_down((hx, hy, hz)), seed, f"the handover pose for {what}").q
-        away = self._line(arm, handover, (hx, hy, TRANSIT_HEIGHT), ready_point(arm),
-                          first=(hx, hy, hz))
+        hx, hy, hz = handover_point(delivery.hand)
+        over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0])
+        handover = solve(arm, top_down((hx, hy, hz)), down[0] if over is None else over,
+                         f"the handover pose for {what}").q
+        ready = waypoint(ready_point(arm), handover)
         self.plans.append((t, what, arm, delivery.hand))
         back = (down[0], at)
-        path_down = [Step("move", arm, p, back=back) for p in to_slot + down + [at]]
+        keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
+        path_down = [Step("move", arm, p, back=back) for p in keep([high] + down + [at])]
         path_down[0] = replace(path_down[0], starts=what)
         path_up = [Step("move", arm, p, what, FINGERS_HOLD, back=back)
-                   for p in up + across + [handover]]
-        path_away = [Step("move", arm, p) for p in away or [q]]
+                   for p in keep(down[::-1] + [high, over, handover])]
+        path_away = [Step("move", arm, p) for p in keep([over, ready if ready is not None else q])]
         return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
                 Step("wait_taken", arm, handover, what, back=back),
                 Step("pause", arm, handover, what, duration=LET_GO_DELAY),
                 Step("release", arm, handover, what)] + path_away
-
-    def _line(self, arm: str, q: np.ndarray, a, b, first=None) -> list[np.ndarray]:
-        """IK waypoints along the straight TCP line a -> b (from ``first`` to a, if given),
-        each solved from the one before, so the arm stays on one branch of its kinematics:
-        a joint-space segment between far-apart IK solutions can swing the arm up and
-        through the stack. Points without a solution are skipped."""
-        points = [np.asarray(a, float)] if first is None else \
-            list(_points_between(np.asarray(first, float), np.asarray(a, float)))
-        points += list(_points_between(np.asarray(a, float), np.asarray(b, float)))[1:]
-        out, seed = [], q
-        for point in points:
-            try:
-                seed = self._planner.solve(arm, top_down(point), seed).q
-            except UnreachableTarget:
-                continue
-            out.append(seed)
-        return out
 
     # ---------------------------------------------------------------- running
 

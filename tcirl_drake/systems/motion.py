@@ -20,7 +20,7 @@ class Motion:
     duration: float
 
     @staticmethod
-    def timed(q0, q1, t0: float, velocity_limits, speed_fraction: float = 0.7,
+    def timed(q0, q1, t0: float, velocity_limits, speed_fraction: float = 0.5,
               min_duration: float = 0.2) -> "Motion":
         q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
         limits = speed_fraction * np.asarray(velocity_limits, float)
@@ -36,3 +36,4 @@ class Motion:
         s = 3 * tau ** 2 - 2 * tau ** 3
         ds = 6 * tau * (1 - tau) / self.duration
         return self.q0 + (self.q1 - self.q0) * s, (self.q1 - self.q0) * ds
+

@@ -47,7 +47,8 @@ LIFT = 0.10
 TRAVEL_HEIGHT = 0.30
 TRAVEL_FROM = 0.12                # horizontal distance (m) above which a move travels
 HAND_SPEED = 0.8                  # m/s, peak, per slide axis (people reach at about 1 m/s)
-OFFER_SPEED = 0.01                # a robot-held object slower than this is being offered
+OFFER_SPEED = 0.01                # a robot-held object slower than this ...
+OFFER_STILL_S = 0.3               # ... for this long is being offered
 PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
                                   # how long to wait for the other object
 
@@ -69,7 +70,7 @@ class HumanState:
     held: tuple[str | None, str | None] = (None, None)
     placed: tuple[int, ...] = ()          # what this person has placed, in order
     goal: int | None = None               # the location being worked on
-    seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects' last positions
+    seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects: (last position, still since)
     waiting_since: float | None = None         # holding one object, waiting for the other
 
 
@@ -220,7 +221,7 @@ class SimulatedHuman(LeafSystem):
             if not self.deviations or self.deviations[-1][1:] != (location, chosen):
                 self.deviations.append((t, location, chosen))
             return self._fetch_both(s, poses, chosen, turn)
-        offer, seen = self._offered(poses, context, dict(s.seen))
+        offer, seen = self._offered(poses, context, dict(s.seen), t)
         s = replace(s, seen=tuple(seen.items()))
         if offer is None:
             robot_busy = any(o is not None for o in self._robot.Eval(context))
@@ -274,18 +275,22 @@ class SimulatedHuman(LeafSystem):
         return replace(s, steps=tuple(self._fetch(poses, hand, candidates[0])), index=0,
                        goal=location, waiting_since=None)
 
-    def _offered(self, poses, context, seen: dict):
-        """An object a robot gripper holds still, out of the stack zone (and the updated
-        memory of where robot-held objects were at the last update)."""
+    def _offered(self, poses, context, seen: dict, t: float):
+        """An object a robot gripper has held still for OFFER_STILL_S, out of the stack zone
+        (and the updated memory of where robot-held objects were and since when they have
+        been still). A gripper that only slows down on its way is not offering."""
         offer, now = None, {}
         for object_id in self._robot.Eval(context):
             if object_id is None:
                 continue
             pose = poses[self._scene.object_bodies[object_id]].translation()
-            now[object_id] = tuple(pose)
             previous = seen.get(object_id)
-            if offer is None and previous is not None and pose[2] > 0.1 and pose[0] > 0.08 \
-                    and np.linalg.norm(pose - previous) < OFFER_SPEED / 50:
+            still = previous is not None and \
+                np.linalg.norm(pose - np.asarray(previous[0])) < OFFER_SPEED / 50
+            since = previous[1] if still else t
+            now[object_id] = (tuple(pose), since)
+            if offer is None and still and t - since >= OFFER_STILL_S and pose[2] > 0.1 \
+                    and pose[0] > 0.08:
                 offer = (object_id, pose)
         return offer, now
 
