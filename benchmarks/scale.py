@@ -105,9 +105,9 @@ def main() -> None:
     for size in args.sizes.split(","):
         r = measure(size, weights, int(args.dense_max_mb * 1e6))
         irl = f"{r['irl_s'] * 1e3:7.1f}ms" if "irl_s" in r else " " * 9
-        dense = (f"{r['dense_irl_s']:7.3f}s {r['dense_irl_s'] / r['irl_s']:6.0f}x"
+        dense = (f"{r['dense_irl_s']:7.3f}s {r['dense_irl_s'] / r['irl_s']:6.3g}x"
                  if "dense_irl_s" in r else " " * 16)
-        dense_vi = (f"{r['dense_plan_s']:8.3f}s {r['dense_plan_s'] / r['plan_s']:6.0f}x"
+        dense_vi = (f"{r['dense_plan_s']:8.3f}s {r['dense_plan_s'] / r['plan_s']:6.3g}x"
                     if "dense_plan_s" in r else "")
         mode = r["mode"] + ("" if r["mode"] == r["auto"] else "*")
         print(f"{size:>5s} {r['states']:14.4g} {r['transitions']:14.4g} {mode:>11s} "
