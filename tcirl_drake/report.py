@@ -69,6 +69,10 @@ def table1_rows(grid, steps) -> list[dict[str, Any]]:
                "wanted": step.wanted}
         if step.predicted_at_s is not None:
             row["predicted_at_s"] = round(step.predicted_at_s, 3)
+        if step.wanted is not None and isinstance(step.outcome, Assistance):
+            row["correct"] = {"part": step.part_correct, "tool": step.tool_correct,
+                              "part_hand": step.part_hand_correct,
+                              "tool_hand": step.tool_hand_correct}
         if isinstance(step.outcome, Assistance):
             row["part"] = {"arm": step.outcome.part.arm, "object": step.outcome.part.object_id,
                            "kind": step.outcome.part.kind.short, "hand": step.outcome.part.hand}
