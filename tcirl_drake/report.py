@@ -100,6 +100,9 @@ def table1_text(grid, steps, final_placed) -> str:
                          f"{row.get('no_assistance', 'N/A')}")
         if row["wanted"] is not None and row["wanted"] != row["prediction"]:
             lines.append(f"{'':24s} (the person placed at {grid.label(row['wanted'])})")
+        wrong = [name.replace("_", " ") for name, ok in row.get("correct", {}).items() if not ok]
+        if wrong:
+            lines.append(f"{'':24s} (not correct: {', '.join(wrong)})")
     if len(final_placed) == grid.n:
         state = f"[{final_placed[-1]}, \"{grid.occupancy_string(final_placed)}\"]"
         lines.append(f"{state:24s} {'-1 (end)':14s} Stop N/A      N/A")
