@@ -86,10 +86,15 @@ def _cmd_run(args) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(plain(report), indent=2) + "\n")
         print(f"Report written to {args.json}")
-    if record.stopped_reason and record.stopped_reason.startswith("the simulation failed"):
+    if _broke_off(record.stopped_reason):
         print(f"tcirl-drake: error: the run is incomplete: {record.stopped_reason}", file=sys.stderr)
         return SIMULATION_FAILED
     return 0
+
+
+def _broke_off(reason: str | None) -> bool:
+    """The simulation itself failed or stalled (not a clean end such as an empty stock)."""
+    return bool(reason) and reason.startswith(("the simulation failed", "the simulation stalled"))
 
 
 def _cmd_table3(args) -> int:
@@ -108,6 +113,9 @@ def _cmd_table3(args) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(plain([vars(r) for r in rows]), indent=2) + "\n")
         print(f"Report written to {args.json}")
+    if any(_broke_off(reason) for row in rows for reason in row.stopped.values()):
+        print("tcirl-drake: error: some runs of the suite broke off (listed above)", file=sys.stderr)
+        return SIMULATION_FAILED
     return 0
 
 

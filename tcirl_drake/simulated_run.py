@@ -26,6 +26,7 @@ from tcirl_drake.scripted_run import AssistStep, CollaborationRecord
 from tcirl_drake.simulation import Workcell, build_workcell, run
 
 SECONDS_PER_PLACEMENT = 45.0      # simulated-time budget per placement before giving up
+STALL_S = 20.0                    # person and arms both idle this long, nothing placed: stop
 
 
 @dataclass
@@ -136,6 +137,29 @@ class _Observer:
         self.open_step = None
 
 
+def _watch_for_stall(w: Workcell, record: CollaborationRecord, mark: dict) -> None:
+    """Person and arms idle for STALL_S with nothing new placed is a dead end (e.g. a part
+    the person put down that the assembly state does not count): say so and stop, rather
+    than wait for the time limit."""
+    t = w.context.get_time()
+    person = w.human.GetMyContextFromRoot(w.context)
+    idle = w.human.idle(person) and w.controller.idle(w.controller.GetMyContextFromRoot(w.context))
+    placed = w.task_state().placed
+    key = (placed, idle)
+    if key != mark["key"] or not idle:
+        mark["key"], mark["since"] = key, t
+        return
+    if t - mark["since"] < STALL_S or record.stopped_reason is not None:
+        return
+    grid = record.grid
+    unseen = [k for k in w.human.placed_by_me(person) if k not in placed]
+    record.stopped_reason = (
+        f"the simulation stalled: nothing happened for {STALL_S:.0f} s simulated with "
+        f"{len(placed)} of {grid.n} placed"
+        + (f": the person placed at {', '.join(grid.label(k) for k in unseen)} but the assembly "
+           f"state does not count it (the part is not resting in its cell)" if unseen else ""))
+
+
 def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
                            progress: Callable[[str], None], timing: PhaseTiming,
                            meshcat=None) -> tuple[CollaborationRecord, Workcell]:
@@ -151,9 +175,12 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
     observer = _Observer(workcell, record, marker)
     report = _placement_progress(progress, "collaboration", grid.n)
 
+    progress_mark = {"key": None, "since": 0.0}
+
     def watch(w: Workcell) -> None:
         observer(w)
         report(w)
+        _watch_for_stall(w, record, progress_mark)
 
     def finished(w: Workcell) -> bool:
         return _human_done(w, grid.n) or record.stopped_reason is not None and w.human.idle(

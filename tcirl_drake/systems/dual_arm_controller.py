@@ -116,6 +116,11 @@ class DualArmController(LeafSystem):
         self.DeclareAbstractOutputPort("grasp", lambda: AbstractValue.Make((None, None)),
                                        lambda c, o: o.set_value(c.get_abstract_state(self._state).get_value().held))
 
+    def idle(self, context) -> bool:
+        """No delivery under way (and nothing being put back)."""
+        s: ControllerState = context.get_abstract_state(self._state).get_value()
+        return s.index >= len(s.steps)
+
     # ---------------------------------------------------------------- planning
 
     def _measured_q(self, context) -> np.ndarray:
