@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from tcirl_drake.learning.model import LearningSettings
+from tcirl_drake.learning.model import LearningSettings, extend_task_model
 from tcirl_drake.learning.scripted import ScriptedPerson
 from tcirl_drake.scripted_run import ScriptedRun, TrackerFaults, run_scripted
 from tcirl_drake.task import AssemblyGrid, WorkingStyle, paper_catalogue
@@ -65,7 +65,6 @@ def judge(run: ScriptedRun) -> Verdict:
                                      {"colour": "blue"}, {"colour": "blue"}]
     c_hand = all(model.c_hand.hands_for(kind, model.c_obj.tool_for(kind)) == ("right", "left")
                  for kind in model.c_obj.part_kinds if model.c_obj.tool_for(kind) is not None)
-    from tcirl_drake.learning.model import extend_task_model
     plan = extend_task_model(model, grid).planner.rollout([11, 10])
     counts = run.record.counts()
     return Verdict(c_obj, c_loc, c_hand, plan == TABLE_1_PLAN,
