@@ -47,6 +47,8 @@ LIFT = 0.10
 TRAVEL_HEIGHT = 0.30
 TRAVEL_FROM = 0.12                # horizontal distance (m) above which a move travels
 HAND_SPEED = 0.8                  # m/s, peak, per slide axis (people reach at about 1 m/s)
+SET_DOWN_FROM = 0.02              # the last stretch of putting an object down (m) ...
+SET_DOWN_SPEED = 0.1              # ... at this peak speed (m/s)
 OFFER_SPEED = 0.01                # a robot-held object slower than this ...
 OFFER_STILL_S = 0.3               # ... for this long is being offered
 PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
@@ -59,6 +61,7 @@ class HumanStep:
     hand: str
     target: np.ndarray | None = None   # palm position (world) for "move"
     object_id: str = ""
+    speed: float = 0.0            # peak speed of a "move" (0: HAND_SPEED)
 
 
 @dataclass(frozen=True)
@@ -139,9 +142,14 @@ class SimulatedHuman(LeafSystem):
                 HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, up)]
 
     def _place(self, hand: str, object_id: str, position) -> list[HumanStep]:
+        """Over the spot, down to just above it, then set the object down slowly and hold it
+        a moment before letting go: released while the hand still moved, a part hit the
+        desk at 0.5 m/s and tipped over."""
         palm = self._palm_for(position)
         up = palm + [0, 0, LIFT]
-        return [HumanStep("move", hand, up), HumanStep("move", hand, palm),
+        return [HumanStep("move", hand, up), HumanStep("move", hand, palm + [0, 0, SET_DOWN_FROM]),
+                HumanStep("move", hand, palm, speed=SET_DOWN_SPEED),
+                HumanStep("move", hand, palm, speed=SET_DOWN_SPEED),      # a 0.2 s hold
                 HumanStep("release", hand, object_id=object_id), HumanStep("move", hand, up)]
 
     def _placing(self, location: int, part: str, tool: str) -> list[HumanStep]:
@@ -321,7 +329,8 @@ class SimulatedHuman(LeafSystem):
                     step = s.steps[s.index]
                 if s.motion is None:
                     target = self._q_for(s.q, step.hand, step.target)
-                    s = replace(s, motion=Motion.timed(s.q, target, t, np.full(6, HAND_SPEED),
+                    s = replace(s, motion=Motion.timed(s.q, target, t,
+                                                       np.full(6, step.speed or HAND_SPEED),
                                                        speed_fraction=1.0))
                 if t < s.motion.t1:
                     return s
