@@ -9,7 +9,7 @@ MaxEnt IRL implementation does, instead of following one successor per step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -29,16 +29,14 @@ class DenseMdp:
     transitions: np.ndarray   # T[s, a, s'] (float64), S + 1 rows and columns
     features: np.ndarray      # f[s, a, K] (float64), 0 where a is not allowed
     allowed: np.ndarray       # [S + 1, A] bool
+    lookup: dict[tuple[int, int], int] = field(repr=False, default_factory=dict)  # state -> row
 
     @property
     def n_bytes(self) -> int:
         return self.transitions.nbytes + self.features.nbytes
 
     def index(self, mask: int, last: int) -> int:
-        return int(self._lookup[(mask, last)])
-
-    def __post_init__(self):
-        self._lookup = {(int(m), int(l)): k for k, (m, l) in enumerate(self.states)}
+        return self.lookup[(mask, last)]
 
 
 def dense_bytes(grid: AssemblyGrid) -> int:
@@ -69,7 +67,7 @@ def build_dense_mdp(grid: AssemblyGrid) -> DenseMdp:
                                             np.array(actions))), axis=-1)
     ks, as_ = np.nonzero(allowed)
     features[ks, as_] = columns
-    return DenseMdp(grid, states, T, features, allowed)
+    return DenseMdp(grid, states, T, features, allowed, index)
 
 
 def dense_maxent_irl(dense: DenseMdp, trajectories: Sequence[Sequence[int]],

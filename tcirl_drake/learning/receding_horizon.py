@@ -27,6 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from tcirl_drake.learning.features import MaskTables, feature_codes, reward_lookup
+from tcirl_drake.learning.mdp import ConstraintGuidedMDP
 from tcirl_drake.learning.planning import END
 from tcirl_drake.task.grid import AssemblyGrid
 
@@ -149,13 +150,7 @@ class RecedingHorizonPlanner:
         return self._lookup[codes].reshape(batch, n_free)
 
     def _state_of(self, placed: Sequence[int]) -> tuple[np.ndarray, int]:
-        if not placed:
-            raise ValueError("a state needs at least one placed location")
-        occupied = np.zeros(self.grid.n, dtype=bool)
-        for location in placed:
-            if not 0 <= location < self.grid.n:
-                raise ValueError(f"location {location} is outside the {self.grid} grid")
-            if occupied[location]:
-                raise ValueError(f"location {location} is placed twice")
-            occupied[location] = True
-        return occupied, int(placed[-1])
+        """(occupied [n] booleans, last) after ``placed``; the MDP checks the placements
+        (its mask is a Python int, so any grid size works)."""
+        mask, last = ConstraintGuidedMDP(self.grid).state_of(placed)
+        return (mask >> np.arange(self.grid.n, dtype=object) & 1).astype(bool), last
