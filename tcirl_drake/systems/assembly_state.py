@@ -20,13 +20,14 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 from tcirl_drake.learning.demo_log import Placement
+from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.task.grid import AssemblyGrid
 from tcirl_drake.task.layout import GridPlacement
 
 
 @dataclass(frozen=True)
-class TaskState:
+class TaskState(Immutable):
     placed: tuple[int, ...] = ()                       # locations in the order filled
     parts: tuple[tuple[int, str], ...] = ()            # (location, part id)
     tools: tuple[tuple[int, str | None], ...] = ()     # (location, fastener id or None)

@@ -25,6 +25,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from tcirl_drake.learning.assistance import Assistance, Delivery
 from tcirl_drake.systems.arm_planner import ArmPlanner, UnreachableTarget, top_down
+from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.motion import Motion
 from tcirl_drake.systems.policy import PolicyCommand
 
@@ -54,7 +55,7 @@ def handover_point(hand: str) -> tuple[float, float, float]:
 
 
 @dataclass(frozen=True)
-class Step:
+class Step(Immutable):
     kind: str                      # "move", "grasp", "release", "wait_taken", "pause"
     arm: str = ""
     q: np.ndarray | None = None    # move: the 18 YuMi positions to reach
@@ -66,7 +67,7 @@ class Step:
 
 
 @dataclass(frozen=True)
-class ControllerState:
+class ControllerState(Immutable):
     handled: tuple[int, ...] | None = None         # the placed-state last planned for
     steps: tuple[Step, ...] = ()
     index: int = 0

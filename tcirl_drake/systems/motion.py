@@ -11,9 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tcirl_drake.systems.immutable import Immutable
+
 
 @dataclass(frozen=True)
-class Motion:
+class Motion(Immutable):
     q0: np.ndarray
     q1: np.ndarray
     t0: float

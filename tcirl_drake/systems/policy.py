@@ -22,6 +22,7 @@ from pydrake.systems.framework import LeafSystem
 from tcirl_drake.learning.assistance import Assistance, NoAssistance
 from tcirl_drake.learning.model import END, ExtendedTaskModel
 from tcirl_drake.systems.assembly_state import TaskState
+from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.task.stock import Stock, StockItem
 
@@ -29,7 +30,7 @@ ON_SLOT_M = 0.015   # an object this close to its stack slot is still in stock
 
 
 @dataclass(frozen=True)
-class PolicyCommand:
+class PolicyCommand(Immutable):
     placed: tuple[int, ...]
     prediction: int | None                         # None: wait; END (-1): the task is done
     outcome: Assistance | NoAssistance | None = None

@@ -29,6 +29,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from tcirl_drake.systems.assembly_state import TaskState
+from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.motion import Motion
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.task.grid import AssemblyGrid
@@ -56,7 +57,7 @@ PATIENCE_S = 12.0                 # with one object in hand and the robot's grip
 
 
 @dataclass(frozen=True)
-class HumanStep:
+class HumanStep(Immutable):
     kind: str                     # "move", "grasp", "release"
     hand: str
     target: np.ndarray | None = None   # palm position (world) for "move"
@@ -65,7 +66,7 @@ class HumanStep:
 
 
 @dataclass(frozen=True)
-class HumanState:
+class HumanState(Immutable):
     steps: tuple[HumanStep, ...] = ()
     index: int = 0
     motion: Motion | None = None
