@@ -10,7 +10,11 @@ size, it compares the two planners' next location on
 It also reports the loss: the exact value (eq. 22) the approximate choices give up,
 Q*(s, exact) - Q*(s, approximate), summed over the states and as a share of sum |V*(s)|.
 
-    python benchmarks/agreement.py [--sizes 4x3,4x4] [--states task,all]
+The planner solves a state exactly once few cells are free (its ``exact_table_size``
+budget: at most 11 free on 4 x 3 and 4 x 4); ``--exact-table-size 0`` measures its
+rollout decisions alone, which is what decides the early steps of a large grid.
+
+    python benchmarks/agreement.py [--sizes 4x3,4x4] [--states task,all] [--exact-table-size N]
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from tcirl_drake.learning.features import GridGeometry, occupancy, step_rewards
 from tcirl_drake.learning.maxent_irl import maxent_irl
 from tcirl_drake.learning.mdp import ConstraintGuidedMDP
 from tcirl_drake.learning.planning import value_iteration
-from tcirl_drake.learning.receding_horizon import RecedingHorizonPlanner
+from tcirl_drake.learning.receding_horizon import EXACT_TABLE_SIZE, RecedingHorizonPlanner
 from tcirl_drake.task import AssemblyGrid
 from tcirl_drake.task.style import all_styles
 
@@ -74,6 +78,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="4x3,4x4")
     parser.add_argument("--states", default="task,all")
+    parser.add_argument("--exact-table-size", type=int, default=EXACT_TABLE_SIZE)
     args = parser.parse_args()
     demo = AssemblyGrid(2, 2)
     kinds = args.states.split(",")
@@ -81,13 +86,15 @@ def main() -> None:
         grid = AssemblyGrid.parse(size)
         mdp, geometry = ConstraintGuidedMDP(grid), GridGeometry(grid)
         totals = {k: [0, 0, 0.0, 0.0] for k in kinds}
-        print(f"\n{size}: agreement of the receding-horizon planner with exact value iteration")
+        print(f"\n{size}: agreement of the receding-horizon planner with exact value iteration"
+              f" (exact table size {args.exact_table_size})")
         print(f"{'style':45s} " + " ".join(f"{k + ' states (loss)':>30s}" for k in kinds))
         t0 = time.perf_counter()
         for style in all_styles():
             weights = maxent_irl(demo, [style.placement_order(demo)] * 3).weights
             vf = value_iteration(mdp, weights, GAMMA, geometry)
-            planner = RecedingHorizonPlanner(grid, weights, GAMMA)
+            planner = RecedingHorizonPlanner(grid, weights, GAMMA,
+                                             exact_table_size=args.exact_table_size)
             cells = []
             for kind in kinds:
                 states = task_states(vf) if kind == "task" else all_states(mdp)

@@ -58,13 +58,15 @@ def test_receding_horizon_plans_the_taught_style_on_large_grids(style, size):
     assert planner.choose_after(order) == END
 
 
-def test_receding_horizon_agrees_with_exact_planning_on_the_states_of_the_task():
+def test_rollout_decisions_agree_with_exact_planning_on_the_states_of_the_task():
     grid = AssemblyGrid(4, 3)
     mdp = ConstraintGuidedMDP(grid)
     for style in (all_styles()[0], all_styles()[9]):
         weights = _weights(style)
         exact = value_iteration(mdp, weights, 0.9)
-        planner = RecedingHorizonPlanner(grid, weights, 0.9)
+        # Rollouts only: with its default budget the planner solves every 4 x 3 task state
+        # exactly (at most 10 free), which the next test covers.
+        planner = RecedingHorizonPlanner(grid, weights, 0.9, exact_table_size=0)
         states = exact.plan_states()
         masks = np.array([m for m, _ in states])
         last = np.array([l for _, l in states])
@@ -75,6 +77,21 @@ def test_receding_horizon_agrees_with_exact_planning_on_the_states_of_the_task()
                          == exact.policy[masks[at], last[at]]).sum())
         # benchmarks/agreement.py: 95.2 % to 99.2 % per style, 97.4 % over all 16
         assert same >= 0.95 * len(states), (str(style), same, len(states))
+
+
+@pytest.mark.parametrize("style", all_styles()[1::8], ids=str)
+def test_with_few_cells_free_the_planner_chooses_exactly_what_value_iteration_chooses(style):
+    grid = AssemblyGrid(4, 4)
+    weights = _weights(style)
+    exact = value_iteration(ConstraintGuidedMDP(grid), weights, 0.9)
+    planner = RecedingHorizonPlanner(grid, weights, 0.9, exact_table_size=16 << 6)
+    assert planner.exact_free_cells == 6
+    for free in range(1, 7):
+        masks = ConstraintGuidedMDP(grid).masks_with(grid.n - free)[::13]
+        occupied = occupancy(grid, masks)
+        m, last = np.nonzero(occupied)                   # every state: each filled cell as last
+        np.testing.assert_array_equal(planner.choose_many(occupied[m], last),
+                                      exact.policy[masks[m], last])
 
 
 def test_rewards_of_the_planner_equal_the_exact_reward_map():

@@ -9,14 +9,21 @@ alone, on the same learned reward R = W^T f (eq. 17):
 a one-step look-ahead over every free location followed by a rollout of the greedy policy
 (the best immediate reward) for H steps, or to the end of the task. The ``refine`` best
 candidates are then looked at one step deeper: Q(s, a) = R(s, a) + gamma max_a' Q(s_1, a')
-with the same rollouts below, which settles most choices that a greedy tail gets wrong. Rollout with a base
-policy is never worse than that base policy and, because the reward of a working style is
-mostly carried by the next few steps, it agrees with the exact plan nearly everywhere
-(``benchmarks/scale.py`` measures how nearly). Every rollout of a decision runs at once:
-the features of all their steps are looked up from ``MaskTables`` built over just the
-occupancies visited, so nothing grows with 2^n.
+with the same rollouts below, which settles most choices that a greedy tail gets wrong.
+Rollout with a base policy is never worse than that policy and, because the reward of a
+working style is mostly carried by the next few steps, it agrees with the exact plan
+nearly everywhere (``benchmarks/agreement.py`` measures how nearly). Every rollout of a
+decision runs at once: the features of all their steps are looked up from ``MaskTables``
+built over just the occupancies visited, so nothing grows with 2^n.
 
-Ties (Q within ``TIE_TOLERANCE``) go to the lowest location index, like the exact planner.
+When few locations are left, the part of the MDP reachable from the current state is small
+(k free cells: k 2^k states), so the planner solves it exactly instead (eq. 22 over the
+subsets of the free cells) and chooses what exact value iteration over the whole grid
+would choose. "Few" is a budget, 2^k x n <= ``EXACT_TABLE_SIZE`` (the feature tables it
+builds): k <= 8 on 10 x 10, 9 on 6 x 6, 11 on 4 x 4 and 4 x 3.
+
+Ties go to the lowest location index, like the exact planner (rollout Q within
+``TIE_TOLERANCE``; exact values by the same arithmetic as ``value_iteration``, so equal).
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ from tcirl_drake.task.grid import AssemblyGrid
 
 DEFAULT_HORIZON = 8
 DEFAULT_REFINE = 2
+EXACT_TABLE_SIZE = 1 << 15    # solve exactly when 2^k occupancies x n locations fit this
 TIE_TOLERANCE = 1e-9
 ROLLOUTS_PER_PASS = 1 << 15   # bounds the [rollouts, n] arrays of one vectorised pass
 
@@ -44,7 +52,9 @@ class RecedingHorizonPlanner:
     gamma: float
     horizon: int = DEFAULT_HORIZON
     refine: int = DEFAULT_REFINE
+    exact_table_size: int = EXACT_TABLE_SIZE
     _lookup: np.ndarray = field(init=False, repr=False)
+    exact_free_cells: int = field(init=False)
 
     def __post_init__(self):
         if not 0.0 <= self.gamma < 1.0:
@@ -52,11 +62,13 @@ class RecedingHorizonPlanner:
         if self.horizon < 0:
             raise ValueError(f"the rollout horizon must be at least 0, not {self.horizon}")
         self._lookup = reward_lookup(self.weights)
+        self.exact_free_cells = max(0, int(np.log2(max(1, self.exact_table_size // self.grid.n))))
 
     @property
     def description(self) -> str:
         return (f"receding-horizon (look-ahead with {self.horizon}-step greedy rollouts, "
-                f"best {self.refine} refined one step deeper)")
+                f"best {self.refine} refined one step deeper; exact once at most "
+                f"{self.exact_free_cells} locations are free)")
 
     def choose_after(self, placed: Sequence[int]) -> int:
         """The next location after ``placed`` (in that order), or END when the grid is full."""
@@ -90,9 +102,48 @@ class RecedingHorizonPlanner:
         n_free = self.grid.n - int(occupied[0].sum())
         if n_free == 0:
             return np.full(len(occupied), END)
-        per_pass = max(1, ROLLOUTS_PER_PASS // n_free)
-        return np.concatenate([self._choose(occupied[k:k + per_pass], last[k:k + per_pass], n_free)
+        if n_free <= self.exact_free_cells:
+            per_pass = max(1, ROLLOUTS_PER_PASS // (n_free << n_free))
+            choose = self._choose_exactly
+        else:
+            per_pass = max(1, ROLLOUTS_PER_PASS // n_free)
+            choose = self._choose
+        return np.concatenate([choose(occupied[k:k + per_pass], last[k:k + per_pass], n_free)
                                for k in range(0, len(occupied), per_pass)])
+
+    def _choose_exactly(self, occupied: np.ndarray, last: np.ndarray, k: int) -> np.ndarray:
+        """Eq. 22-23 over what is reachable from each state: V(S, j) for every subset S of
+        its k free cells filled since, j in S the last, nearly-full subsets first."""
+        batch = len(occupied)
+        free = np.nonzero(~occupied)[1].reshape(batch, k)                   # [B, k]
+        subsets = np.arange(1 << k)
+        in_subset = (subsets[:, None] >> np.arange(k) & 1).astype(bool)     # [2^k, k]
+        rows = np.repeat(occupied, 1 << k, axis=0)                          # row b 2^k + S
+        member, bit = np.nonzero(in_subset)
+        rows[(np.arange(batch)[:, None] * (1 << k) + member).ravel(), free[:, bit].ravel()] = True
+        tables = MaskTables(self.grid, rows)
+        value = np.zeros((batch, 1 << k, k))
+        sizes = in_subset.sum(axis=1)
+        for m in range(k - 1, 0, -1):
+            level = subsets[sizes == m]                                      # [M]
+            j = np.nonzero(in_subset[level])[1].reshape(len(level), m)       # lasts, [M, m]
+            a = np.nonzero(~in_subset[level])[1].reshape(len(level), k - m)  # actions, [M, k-m]
+            shape = (batch, len(level), m, k - m)
+            b = np.broadcast_to(np.arange(batch)[:, None, None, None], shape)
+            S = np.broadcast_to(level[None, :, None, None], shape)
+            jj = np.broadcast_to(j[None, :, :, None], shape)
+            aa = np.broadcast_to(a[None, :, None, :], shape)
+            codes = feature_codes(tables, (b * (1 << k) + S).ravel(), free[b, jj].ravel(),
+                                  free[b, aa].ravel())
+            q = self._lookup[codes].reshape(shape) + self.gamma * value[b, S | 1 << aa, aa]
+            value[b[..., 0], S[..., 0], jj[..., 0]] = q.max(axis=3)
+        # The root: nothing filled since, ``last`` as given.
+        shape = (batch, k)
+        b = np.broadcast_to(np.arange(batch)[:, None], shape)
+        aa = np.broadcast_to(np.arange(k)[None, :], shape)
+        codes = feature_codes(tables, (b * (1 << k)).ravel(), np.repeat(last, k), free.ravel())
+        q = self._lookup[codes].reshape(shape) + self.gamma * value[b, 1 << aa, aa]
+        return free[np.arange(batch), np.argmax(q, axis=1)]
 
     def _choose(self, occupied: np.ndarray, last: np.ndarray, n_free: int) -> np.ndarray:
         batch = len(occupied)
