@@ -83,15 +83,22 @@ def plot_timeline(samples: Sequence[HandSample], placements: Sequence[Placement]
         for t0, t1, obj in _intervals(samples, hand):
             ax.barh(k, t1 - t0, left=t0, height=0.6, color=colours[obj.split("_")[0]], alpha=0.8)
     taken = {obj: t for t, obj, _ in handovers}
-    for t0, obj, arm in deliveries:
+    times = [t for t, *_ in deliveries] + [t for t, *_ in handovers] + [p.t for p in placements]
+    per_char = max(times, default=1.0) / 150       # seconds a fontsize-6 character spans here
+    label_end = {2: -1.0, 3: -1.0}                 # where each lane's last label ends
+    shift = {2: 0.0, 3: 0.0}
+    for t0, obj, arm in sorted(deliveries):
         t1 = taken.get(obj)
         lane = 2 if arm == "left" else 3
         if t1 is None:
             ax.barh(lane, 1.0, left=t0, height=0.6, color="tab:red")   # never handed over
         else:
             ax.barh(lane, t1 - t0, left=t0, height=0.6, color=colours[obj.split("_")[0]], alpha=0.8)
-            ax.text(t0 + 0.2, lane, obj.replace("fastener_", "").replace("part_", ""),
-                    va="center", fontsize=6)
+            label = obj.replace("fastener_", "").replace("part_", "")
+            # A label that would run into the previous one in its lane moves up or down.
+            shift[lane] = (0.18 if shift[lane] <= 0 else -0.18) if t0 < label_end[lane] else 0.0
+            ax.text(t0 + 0.2, lane + shift[lane], label, va="center", fontsize=6)
+            label_end[lane] = t0 + 0.2 + len(label) * per_char
     for p in placements:
         ax.axvline(p.t, color="0.3", lw=0.8, ls="--")
         ax.text(p.t, len(lanes) - 0.45, str(p.location), fontsize=7, ha="center")
