@@ -85,7 +85,7 @@ class ArmPlanner:
         """q reaching TCP pose X_WT with ``arm``; every other joint stays at q_seed."""
         q_seed = np.asarray(q_seed, float)
         arm_q = self.arm_indices(arm)
-        seeds = [q_seed, self._sync_like(q_seed, arm)]
+        seeds = [q_seed, self.with_arm_at_sync(q_seed, arm)]
         for _ in range(self.seeds - 2):
             random = q_seed.copy()
             random[arm_q] = self._rng.uniform(self.lower[arm_q], self.upper[arm_q])
@@ -101,7 +101,8 @@ class ArmPlanner:
             f"the {arm} arm cannot reach {what} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m: "
             f"{best_failure} (tried {len(seeds)} starting configurations)")
 
-    def _sync_like(self, q: np.ndarray, arm: str) -> np.ndarray:
+    def with_arm_at_sync(self, q: np.ndarray, arm: str) -> np.ndarray:
+        """q with ``arm`` in the synchronisation pose (the YuMi's home, tucked back)."""
         out = q.copy()
         out[self.arm_indices(arm)] = np.radians(SYNC_POSE_DEG[ARM_SIDE[arm]])
         return out

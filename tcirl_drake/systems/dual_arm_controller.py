@@ -142,13 +142,26 @@ class DualArmController(LeafSystem):
 
     def _plan_delivery(self, delivery: Delivery, q: np.ndarray, position, t: float) -> list[Step]:
         """IK for every pose of one delivery before anything moves; the other arm is tried
-        when the chosen one cannot reach."""
+        when the chosen one cannot reach. When neither can with the other arm where it is,
+        each is tried again with the other arm first tucked back into its home pose: an
+        arm at its ready point can block the outer stack column beside it (seen in the
+        Table III runs: the left arm could not get above (0.01, 0.165) m past the right)."""
         reasons = []
-        for arm in (delivery.arm, "right" if delivery.arm == "left" else "left"):
+        arms = (delivery.arm, "right" if delivery.arm == "left" else "left")
+        for arm in arms:
             try:
                 return self._poses_for(arm, delivery, q, position, t)
             except UnreachableTarget as e:
                 reasons.append(str(e))
+        for arm in arms:
+            other = "right" if arm == "left" else "left"
+            tucked = self._planner.with_arm_at_sync(q, other)
+            if np.allclose(tucked, q):
+                continue
+            try:
+                return [Step("move", other, tucked)] + self._poses_for(arm, delivery, tucked, position, t)
+            except UnreachableTarget as e:
+                reasons.append(f"{e} (with the {other} arm tucked back)")
         self.failures.append((delivery.object_id, delivery.arm, "; ".join(reasons)))
         return []
 
