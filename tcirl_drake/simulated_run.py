@@ -27,6 +27,8 @@ from tcirl_drake.simulation import Workcell, build_workcell, run
 
 SECONDS_PER_PLACEMENT = 45.0      # simulated-time budget per placement before giving up
 STALL_S = 20.0                    # person and arms both idle this long, nothing placed: stop
+NO_PROGRESS_S = 90.0              # no placement this long, whatever they do: stop (the longest
+                                  # gap between placements in the Table III runs is 42 s)
 
 
 @dataclass
@@ -139,12 +141,23 @@ class _Observer:
 
 def _watch_for_stall(w: Workcell, record: CollaborationRecord, mark: dict) -> None:
     """Person and arms idle for STALL_S with nothing new placed is a dead end (e.g. a part
-    the person put down that the assembly state does not count): say so and stop, rather
-    than wait for the time limit."""
+    the person put down that the assembly state does not count), and so is no placement
+    for NO_PROGRESS_S whatever they are doing (e.g. an object held out that the person
+    never takes): say so and stop, rather than wait for the time limit."""
     t = w.context.get_time()
     person = w.human.GetMyContextFromRoot(w.context)
-    idle = w.human.idle(person) and w.controller.idle(w.controller.GetMyContextFromRoot(w.context))
+    arms = w.controller.GetMyContextFromRoot(w.context)
+    idle = w.human.idle(person) and w.controller.idle(arms)
     placed = w.task_state().placed
+    if placed != mark.get("placed"):
+        mark["placed"], mark["placed_since"] = placed, t
+    elif t - mark["placed_since"] >= NO_PROGRESS_S and record.stopped_reason is None:
+        record.stopped_reason = (
+            f"the simulation stalled: no placement for {NO_PROGRESS_S:.0f} s simulated with "
+            f"{len(placed)} of {record.grid.n} placed ({w.controller.doing(arms)}; "
+            f"{w.human.doing(person)})")
+        mark["stalled"] = True
+        return
     key = (placed, idle)
     if key != mark["key"] or not idle:
         mark["key"], mark["since"] = key, t
@@ -183,7 +196,8 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
         _watch_for_stall(w, record, progress_mark)
 
     def finished(w: Workcell) -> bool:
-        return _human_done(w, grid.n) or record.stopped_reason is not None and w.human.idle(
+        return _human_done(w, grid.n) or progress_mark.get("stalled", False) or \
+            record.stopped_reason is not None and w.human.idle(
             w.human.GetMyContextFromRoot(w.context))
 
     result = run(workcell, finished, grid.n * SECONDS_PER_PLACEMENT, chunk=0.05, progress=watch)

@@ -122,6 +122,17 @@ class DualArmController(LeafSystem):
         s: ControllerState = context.get_abstract_state(self._state).get_value()
         return s.index >= len(s.steps)
 
+    def doing(self, context) -> str:
+        """What the arms are doing, in words (for a report of a run that got stuck)."""
+        s: ControllerState = context.get_abstract_state(self._state).get_value()
+        if s.index >= len(s.steps):
+            return "both arms idle"
+        step = s.steps[s.index]
+        if step.kind == "wait_taken":
+            return f"the {step.arm} arm holding {step.object_id} out, waiting for the person to take it"
+        held = s.held[ARMS.index(step.arm)]
+        return f"the {step.arm} arm at a '{step.kind}' step" + (f" holding {held}" if held else "")
+
     # ---------------------------------------------------------------- planning
 
     def _measured_q(self, context) -> np.ndarray:

@@ -117,6 +117,15 @@ class SimulatedHuman(LeafSystem):
         s: HumanState = context.get_abstract_state(self._state).get_value()
         return s.index >= len(s.steps) and s.goal is None
 
+    def doing(self, context) -> str:
+        """What the person is doing, in words (for a report of a run that got stuck)."""
+        s: HumanState = context.get_abstract_state(self._state).get_value()
+        holds = [f"{o} in the {h} hand" for h, o in zip(HANDS, s.held) if o is not None]
+        words = "the person holding " + " and ".join(holds) if holds else "the person's hands empty"
+        if s.goal is not None:
+            words += f", working on location {self._grid.label(s.goal)}"
+        return words
+
     def placed_by_me(self, context) -> tuple[int, ...]:
         return context.get_abstract_state(self._state).get_value().placed
 
