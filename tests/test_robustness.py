@@ -158,6 +158,28 @@ def test_a_target_only_the_other_arm_reaches_is_delivered_by_it():
     assert [(o, a) for _, o, a, _ in controller.plans] == [("part_red_hex_1", "left")] * 2
 
 
+def test_a_delivery_blocked_by_the_other_arm_is_planned_with_that_arm_tucked_back():
+    from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
+    from tcirl_drake.systems.arm_planner import ArmPlanner
+    from tcirl_drake.systems.dual_arm_controller import DualArmController
+    station = build_station(load_scenario(PAPER_4X3))
+    planner = ArmPlanner(YUMI_POSE, seeds=4)
+    controller = DualArmController(station.plant, planner, {"fastener_square_2": GRASP_TCP_HEIGHT})
+    # Both arms at their ready points, as recorded in a Table III run where neither arm
+    # could get above the outer stack column at (0.01, 0.165) m past the other.
+    ready = np.array([1.126393, -1.543221, -1.456855, 0.688895, 0.673125, -1.26332, 0.890425,
+                      0.02, 0.02, -1.111993, -1.462421, 1.49335, 0.688655, -0.692818,
+                      -1.203599, -0.950345, 0.02, 0.02])
+    kind = next(i.kind for i in station.stock if i.id == "fastener_square_2")
+    fastener = Delivery("fastener_square_2", kind, "left", 0.0, "right", (0.010, 0.165, 0.0))
+    steps = controller.plan_assistance(Assistance(0, fastener, fastener), ready, 0.0)
+    assert controller.failures == []
+    first = steps[0]
+    assert (first.kind, first.arm) == ("move", "right")
+    np.testing.assert_array_equal(first.q, planner.with_arm_at_sync(ready, "right"))
+    assert {s.arm for s in steps if s.kind == "grasp"} == {"left"}
+
+
 # ---------------------------------------------------------------- files
 
 _SCALARS = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12),
