@@ -8,12 +8,6 @@ desk) at least ``min_distance`` apart, joint limits, and a cost to stay near the
 tries several seeds (the current configuration, the synchronisation pose, then seeded
 random ones) and returns the first solution that checks out, or raises UnreachableTarget
 naming the arm and what it was asked to reach.
-
-The simulation waits while it solves, so SNOPT stops after ``MAJOR_ITERATIONS_LIMIT``
-major iterations instead of its default 1000: an attempt that fails otherwise runs for
-seconds before the next starting configuration is tried. At 400, the solutions of 52
-workcell targets (handover, transit and stack poses) are bit for bit those of the
-default, in 43 % of the time; at 250 one of them changes.
 """
 
 from __future__ import annotations
@@ -26,13 +20,11 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-from pydrake.solvers import SnoptSolver, Solve
+from pydrake.solvers import Solve
 from pydrake.systems.framework import DiagramBuilder
 
 from tcirl_drake.models import PACKAGE_NAME, YUMI_URL, add_model_package
 from tcirl_drake.yumi import ARM_JOINTS, ARM_SIDE, SYNC_POSE_DEG
-
-MAJOR_ITERATIONS_LIMIT = 400
 
 
 class UnreachableTarget(RuntimeError):
@@ -129,8 +121,6 @@ class ArmPlanner:
         prog.AddBoundingBoxConstraint(q_fixed[others], q_fixed[others], q[others])
         prog.AddQuadraticErrorCost(np.eye(len(arm_q)), q_fixed[arm_q], q[arm_q])
         prog.SetInitialGuess(q, guess)
-        prog.SetSolverOption(SnoptSolver().solver_id(), "Major iterations limit",
-                             MAJOR_ITERATIONS_LIMIT)
         result = Solve(prog)
         if not result.is_success():
             return None
