@@ -61,13 +61,26 @@ def run_suite(folder: Path, sizes: list[AssemblyGrid], scripted: bool, out_root:
             say(f"{path.name} on {grid}:")
             result = run_scenario(scenario, out_root / f"{path.stem}_{grid}", scripted=scripted,
                                   meshcat=False)
-            counts[str(grid)] = result.record.counts()
+            counts[str(grid)] = suite_counts(result.record.counts(), result.record.stopped_reason,
+                                             grid.n - scenario.collaboration.human_first_placements)
             stopped[str(grid)] = result.record.stopped_reason
             say("  " + ", ".join(f"{k}s {c}/{t}" for k, (c, t) in counts[str(grid)].items())
                 + (f"; stopped: {stopped[str(grid)]}" if stopped[str(grid)] else ""))
         rows.append(SuiteRow(path.name, process, hand, counts, stopped,
                              time.perf_counter() - started))
     return rows
+
+
+def suite_counts(counts: dict[str, tuple[int, int]], stopped: str | None, steps: int
+                 ) -> dict[str, tuple[int, int]]:
+    """A run of the suite that broke off counts the steps it never reached as not correct:
+    Table III's totals are the task's, ``steps`` predictions and twice that picks and
+    handovers, so a run that stopped after 3 of 8 steps reads 3/8, not 3/3."""
+    if not stopped:
+        return counts
+    c = {k: v[0] for k, v in counts.items()}
+    return {"prediction": (c["prediction"], steps), "pick": (c["pick"], 2 * steps),
+            "handover": (c["handover"], 2 * steps)}
 
 
 def table3_text(rows: list[SuiteRow], sizes: list[AssemblyGrid]) -> str:

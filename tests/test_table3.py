@@ -1,0 +1,26 @@
+"""The Table III suite: every process and hand preference, scripted (the simulated suite
+takes about 45 minutes on two cores and is measured, not tested; see the README)."""
+
+from pathlib import Path
+
+from tcirl_drake.table3 import run_suite, suite_counts, table3_text
+from tcirl_drake.task import AssemblyGrid
+
+SUITE = Path(__file__).resolve().parents[1] / "scenarios" / "table3"
+
+
+def test_the_scripted_suite_gets_every_action_of_every_row_right(tmp_path):
+    sizes = [AssemblyGrid(2, 5)]
+    rows = run_suite(SUITE, sizes, scripted=True, out_root=tmp_path, say=lambda _: None)
+    assert [(r.process, r.hand) for r in rows] == [(p, h) for p in "1234" for h in "LR"]
+    for row in rows:
+        assert row.counts["2x5"] == {"prediction": (8, 8), "pick": (16, 16), "handover": (16, 16)}
+        assert row.stopped["2x5"] is None
+    assert "All 8 rows: 320/320 correct actions (100.0%)" in table3_text(rows, sizes)
+
+
+def test_a_run_that_broke_off_counts_the_steps_it_never_reached_as_not_correct():
+    done = {"prediction": (3, 3), "pick": (6, 6), "handover": (5, 6)}
+    assert suite_counts(done, None, 8) == done
+    assert suite_counts(done, "the simulation failed at t = 113.35 s", 8) == {
+        "prediction": (3, 8), "pick": (6, 16), "handover": (5, 16)}
