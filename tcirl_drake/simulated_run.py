@@ -120,7 +120,17 @@ class _Observer:
                 if self.marker is not None:
                     self.marker.show(command.prediction, t)
             if isinstance(command.outcome, NoAssistance):
-                self.record.stopped_reason = command.outcome.reason
+                self.record.stopped_reason = command.outcome.reason + self._strays(workcell)
+
+    @staticmethod
+    def _strays(workcell: Workcell) -> str:
+        policy = workcell.policy
+        poses = policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context))
+        strays = policy.strays(poses, workcell.task_state(), {o for _, o in workcell.held})
+        if not strays:
+            return ""
+        return " (off the stack but neither placed nor held: " + ", ".join(
+            f"{o} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m" for o, p in strays) + ")"
 
     def _close(self, placed) -> None:
         step = self.open_step

@@ -104,3 +104,21 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     slot = np.array(workcell.station.stock.item(refused).position)
     where = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies[refused]).translation()
     assert np.linalg.norm(where[:2] - slot[:2]) < 0.01      # back on its stack slot
+
+
+def test_an_object_knocked_off_the_stack_no_longer_counts_as_stock_and_is_named(scenario, tmp_path):
+    from pydrake.math import RigidTransform
+    from tcirl_drake.main_job import run_scenario
+    from tcirl_drake.systems.assembly_state import TaskState
+    extended = run_scenario(scenario, tmp_path, scripted=True).extended
+    workcell = build_workcell(scenario, GRID, scenario.collaboration_human, model=extended)
+    plant, policy = workcell.station.plant, workcell.policy
+    context = plant.GetMyMutableContextFromRoot(workcell.simulator.get_mutable_context())
+    body = plant.GetBodyByName("fastener_square", plant.GetModelInstanceByName("fastener_square_3"))
+    plant.SetFreeBodyPose(context, body, RigidTransform([0.05, 0.40, 0.01]))
+    poses = policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context))
+    assert "fastener_square_3" not in {item.id for item in policy.stock(poses)}
+    strays = policy.strays(poses, TaskState(), set())
+    assert [o for o, _ in strays] == ["fastener_square_3"]
+    np.testing.assert_allclose(strays[0][1], [0.05, 0.40, 0.01])
+    assert policy.strays(poses, TaskState(), {"fastener_square_3"}) == []

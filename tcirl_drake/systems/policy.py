@@ -57,6 +57,19 @@ class TcirlPolicy(LeafSystem):
                 items.append(StockItem(self._scene.objects[object_id], tuple(slot)))
         return Stock(items)
 
+    def strays(self, poses, task: TaskState, held: set[str]) -> list[tuple[str, np.ndarray]]:
+        """Objects off their stack slots that are neither placed in the grid nor held: for
+        instance knocked off by an arm. They no longer count as stock."""
+        in_grid = {o for _, o in task.parts} | {o for _, o in task.tools if o}
+        out = []
+        for object_id, body in self._scene.object_bodies.items():
+            p = poses[body].translation()
+            slot = np.array(self._scene.slots[object_id])
+            if np.linalg.norm(p[:2] - slot[:2]) >= ON_SLOT_M and object_id not in in_grid \
+                    and object_id not in held:
+                out.append((object_id, p))
+        return out
+
     def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
         key = (task.placed, tuple(item.id for item in stock))
         if key not in self._memo:
