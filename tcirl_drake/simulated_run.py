@@ -149,7 +149,16 @@ class _Observer:
         self.open_step = None
 
 
-def _watch_for_stall(w: Workcell, record: CollaborationRecord, mark: dict) -> None:
+@dataclass
+class _StallWatch:
+    placed: tuple = ()              # what was placed, and since when
+    placed_since: float = 0.0
+    key: tuple | None = None        # (placed, everyone idle), and since when
+    since: float = 0.0
+    stalled: bool = False
+
+
+def _watch_for_stall(w: Workcell, record: CollaborationRecord, mark: _StallWatch) -> None:
     """Person and arms idle for STALL_S with nothing new placed is a dead end (e.g. a part
     the person put down that the assembly state does not count), and so is no placement
     for NO_PROGRESS_S whatever they are doing (e.g. an object held out that the person
@@ -159,20 +168,20 @@ def _watch_for_stall(w: Workcell, record: CollaborationRecord, mark: dict) -> No
     arms = w.controller.GetMyContextFromRoot(w.context)
     idle = w.human.idle(person) and w.controller.idle(arms)
     placed = w.task_state().placed
-    if placed != mark.get("placed"):
-        mark["placed"], mark["placed_since"] = placed, t
-    elif t - mark["placed_since"] >= NO_PROGRESS_S and record.stopped_reason is None:
+    if placed != mark.placed:
+        mark.placed, mark.placed_since = placed, t
+    elif t - mark.placed_since >= NO_PROGRESS_S and record.stopped_reason is None:
         record.stopped_reason = (
             f"the simulation stalled: no placement for {NO_PROGRESS_S:.0f} s simulated with "
             f"{len(placed)} of {record.grid.n} placed ({w.controller.doing(arms)}; "
             f"{w.human.doing(person)})")
-        mark["stalled"] = True
+        mark.stalled = True
         return
     key = (placed, idle)
-    if key != mark["key"] or not idle:
-        mark["key"], mark["since"] = key, t
+    if key != mark.key or not idle:
+        mark.key, mark.since = key, t
         return
-    if t - mark["since"] < STALL_S or record.stopped_reason is not None:
+    if t - mark.since < STALL_S or record.stopped_reason is not None:
         return
     grid = record.grid
     unseen = [k for k in w.human.placed_by_me(person) if k not in placed]
@@ -198,7 +207,7 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
     observer = _Observer(workcell, record, marker)
     report = _placement_progress(progress, "collaboration", grid.n)
 
-    progress_mark = {"key": None, "since": 0.0}
+    progress_mark = _StallWatch()
 
     def watch(w: Workcell) -> None:
         observer(w)
@@ -206,7 +215,7 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
         _watch_for_stall(w, record, progress_mark)
 
     def finished(w: Workcell) -> bool:
-        return _human_done(w, grid.n) or progress_mark.get("stalled", False) or \
+        return _human_done(w, grid.n) or progress_mark.stalled or \
             record.stopped_reason is not None and w.human.idle(
             w.human.GetMyContextFromRoot(w.context))
 

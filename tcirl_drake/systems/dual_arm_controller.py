@@ -40,6 +40,10 @@ FINGERS_OPEN, FINGERS_HOLD = 0.025, 0.021
 LET_GO_DELAY = 0.4
 
 
+def other_arm(arm: str) -> str:
+    return "right" if arm == "left" else "left"
+
+
 def ready_point(arm: str) -> tuple[float, float, float]:
     """The arm's TCP between deliveries: over its side of the stack, above the transit
     height, so no move to or from it sweeps low through the stack."""
@@ -158,14 +162,14 @@ class DualArmController(LeafSystem):
         arm at its ready point can block the outer stack column beside it (seen in the
         Table III runs: the left arm could not get above (0.01, 0.165) m past the right)."""
         reasons = []
-        arms = (delivery.arm, "right" if delivery.arm == "left" else "left")
+        arms = (delivery.arm, other_arm(delivery.arm))
         for arm in arms:
             try:
                 return self._poses_for(arm, delivery, q, position, t)
             except UnreachableTarget as e:
                 reasons.append(str(e))
         for arm in arms:
-            other = "right" if arm == "left" else "left"
+            other = other_arm(arm)
             tucked = self._planner.with_arm_at_sync(q, other)
             if np.allclose(tucked, q):
                 continue

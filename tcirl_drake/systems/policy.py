@@ -48,27 +48,20 @@ class TcirlPolicy(LeafSystem):
         self.DeclareAbstractOutputPort("command", lambda: AbstractValue.Make(PolicyCommand((), None)),
                                        self._calc)
 
+    def _on_slot(self, object_id: str, poses) -> bool:
+        p = poses[self._scene.object_bodies[object_id]].translation()
+        return np.linalg.norm(p[:2] - np.array(self._scene.slots[object_id])[:2]) < ON_SLOT_M
+
     def stock(self, poses) -> Stock:
-        items = []
-        for object_id, body in self._scene.object_bodies.items():
-            slot = np.array(self._scene.slots[object_id])
-            p = poses[body].translation()
-            if np.linalg.norm(p[:2] - slot[:2]) < ON_SLOT_M:
-                items.append(StockItem(self._scene.objects[object_id], tuple(slot)))
-        return Stock(items)
+        return Stock([StockItem(self._scene.objects[o], tuple(self._scene.slots[o]))
+                      for o in self._scene.object_bodies if self._on_slot(o, poses)])
 
     def strays(self, poses, task: TaskState, held: set[str]) -> list[tuple[str, np.ndarray]]:
         """Objects off their stack slots that are neither placed in the grid nor held: for
         instance knocked off by an arm. They no longer count as stock."""
-        in_grid = {o for _, o in task.parts} | {o for _, o in task.tools if o}
-        out = []
-        for object_id, body in self._scene.object_bodies.items():
-            p = poses[body].translation()
-            slot = np.array(self._scene.slots[object_id])
-            if np.linalg.norm(p[:2] - slot[:2]) >= ON_SLOT_M and object_id not in in_grid \
-                    and object_id not in held:
-                out.append((object_id, p))
-        return out
+        settled = {o for _, o in task.parts} | {o for _, o in task.tools if o} | held
+        return [(o, poses[body].translation()) for o, body in self._scene.object_bodies.items()
+                if o not in settled and not self._on_slot(o, poses)]
 
     def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
         key = (task.placed, tuple(item.id for item in stock))
