@@ -102,6 +102,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
     record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
     for object_id, arm, reason in workcell.controller.failures:
         say(f"  could not deliver {object_id}: {reason}")
+    say("  " + arm_paths_text(workcell.controller))
     files = [_timeline(workcell, out / "timeline.png", f"collaboration on {extended.grid}")]
     if meshcat is not None:
         replay = out / scenario.visualization.replay_file
@@ -112,6 +113,21 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
               for phase, t in (("teaching", teaching), ("collaboration", collaboration))}
     timing["learning"] = f"{learn_s * 1e3:.0f} ms"
     return model, extended, record, paths, timing, files
+
+
+def arm_paths_text(controller) -> str:
+    """What the swept-path check did in words: moves re-routed, and any it could not clear."""
+    from tcirl_drake.systems.dual_arm_controller import MIN_CLEARANCE
+    text = (f"arm paths: {len(controller.detours)} moves re-routed to keep "
+            f"{MIN_CLEARANCE * 1e3:.0f} mm from objects and the other arm")
+    for t, arm, doing, near, distance, start, end in controller.tight:
+        text += (f"; at {t:.1f} s the {arm} arm {doing} from {_xyz(start)} to {_xyz(end)} m "
+                 f"passes {distance * 1e3:.0f} mm from {near} (no clear way found)")
+    return text
+
+
+def _xyz(p) -> str:
+    return "(" + ", ".join(f"{float(v):.3f}" for v in p) + ")"
 
 
 def _timeline(workcell, path: Path, title: str) -> Path:

@@ -23,7 +23,7 @@ from tcirl_drake.learning.model import ExtendedTaskModel
 from tcirl_drake.learning.scripted import same_shape_tool
 from tcirl_drake.scenario import HumanConfig, Scenario
 from tcirl_drake.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE, Station,
-                                 build_station, resting_height)
+                                 build_station, grasp_offset, resting_height)
 from tcirl_drake.systems.arm_planner import ArmPlanner
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator
 from tcirl_drake.systems.dual_arm_controller import DualArmController
@@ -31,6 +31,7 @@ from tcirl_drake.systems.hand_tracking import HandTrackingSensor
 from tcirl_drake.systems.policy import PolicyCommand, TcirlPolicy
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.systems.simulated_human import HANDS, SimulatedHuman
+from tcirl_drake.systems.swept_clearance import SweptClearance
 from tcirl_drake.task.grid import AssemblyGrid
 
 
@@ -77,8 +78,10 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         estimator = builder.AddSystem(AssemblyStateEstimator(
             scene, grid, scenario.workcell.grid_placement(), rest))
         planner = ArmPlanner(YUMI_POSE, seed=seed)
+        clearance = SweptClearance(YUMI_POSE, scene, {
+            o: grasp_offset("robot_left", info) for o, info in scene.objects.items()})
         controller = builder.AddSystem(DualArmController(
-            plant, planner, {k: GRASP_TCP_HEIGHT for k in rest}))
+            plant, planner, {k: GRASP_TCP_HEIGHT for k in rest}, clearance=clearance))
         shoulders = hand_origins(plant)
         home = np.array([HAND_HOME[a] for _ in HANDS for a in ("x", "y", "z")])
         person = builder.AddSystem(SimulatedHuman(
@@ -88,7 +91,7 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
             error_rate=human.error_rate, deviation_rate=human.deviation_rate,
             seed=scenario.random_seed))
         poses = plant.get_body_poses_output_port()
-        for system in (sensor, estimator, person):
+        for system in (sensor, estimator, person, controller):
             builder.Connect(poses, system.GetInputPort("body_poses"))
         policy = None
         if model is not None:

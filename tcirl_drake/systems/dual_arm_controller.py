@@ -12,6 +12,13 @@ station's weld constraints to match (Drake keeps their status in the plant conte
 
 A target neither arm can reach is reported in ``failures`` (object, arm, reason) before
 any arm moves, and the delivery is skipped.
+
+With a SweptClearance (and the ``body_poses`` input it then needs), every segment of a
+plan is checked against the objects and the other arm before anything moves; one that
+comes closer than MIN_CLEARANCE is split at the TCP's straight-line midpoint (solved by
+IK from the joint-space midpoint), recursively, so the arm follows the Cartesian line
+between two poses instead of swinging through the stack. ``detours`` lists each split
+segment, ``tight`` each one that could not be cleared.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -28,6 +36,7 @@ from tcirl_drake.systems.arm_planner import ArmPlanner, UnreachableTarget, top_d
 from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.motion import Motion
 from tcirl_drake.systems.policy import PolicyCommand
+from tcirl_drake.systems.swept_clearance import SweptClearance
 
 ARMS = ("left", "right")
 APPROACH_HEIGHT = 0.09           # TCP above the grasp height before going down (m)
@@ -38,6 +47,9 @@ FINGERS_OPEN, FINGERS_HOLD = 0.025, 0.021
 # After the tracker sees the person holding the object, the gripper keeps it this long so
 # the person's grip is established before it opens (a real robot would feel the pull).
 LET_GO_DELAY = 0.4
+MIN_CLEARANCE = 0.005            # an arm's closest approach to an object it is not after (m)
+MAX_SPLITS = 4                   # a segment is split into at most 2^MAX_SPLITS pieces
+RAISES = (0.06, 0.12)            # how far the middle of a split segment may be lifted (m)
 
 
 def other_arm(arm: str) -> str:
@@ -56,6 +68,11 @@ def handover_point(hand: str) -> tuple[float, float, float]:
     the person uses for the stack, so a hand fetching from the stack never stops next to
     an object held out (the tracker could not tell that from taking it)."""
     return (0.24, 0.16 if hand == "right" else -0.16, 0.17)
+
+
+def _points_down(X: RigidTransform) -> bool:
+    """The TCP's tool axis within 5 degrees of straight down (the poses this plans)."""
+    return X.rotation().matrix()[2, 2] < -np.cos(np.radians(5.0))
 
 
 @dataclass(frozen=True)
@@ -85,9 +102,11 @@ class ControllerState(Immutable):
 
 class DualArmController(LeafSystem):
     def __init__(self, station_plant: MultibodyPlant, planner: ArmPlanner,
-                 grasp_heights: dict[str, float], rate_hz: float = 50.0):
+                 grasp_heights: dict[str, float], rate_hz: float = 50.0,
+                 clearance: SweptClearance | None = None):
         super().__init__()
         self._planner = planner
+        self._clearance = clearance
         self._grasp_heights = grasp_heights      # object id -> TCP height for grasping it
         yumi = station_plant.GetModelInstanceByName("yumi")
         actuators = [station_plant.get_joint_actuator(i) for i in station_plant.GetJointActuatorIndices(yumi)]
@@ -109,10 +128,15 @@ class DualArmController(LeafSystem):
         self.plans: list[tuple[float, str, str, str]] = []   # (t, object, arm, hand)
         self.returned: list[tuple[float, str, str]] = []     # (t, object, arm) put back
         self.started: list[tuple[float, str, str]] = []      # (t, object, arm) arm sets off
+        # (t, arm, doing, what it came near, distance m, TCP from, TCP to)
+        self.detours: list[tuple] = []   # segments split to keep clear
+        self.tight: list[tuple] = []     # segments that could not be
         self._command = self.DeclareAbstractInputPort(
             "command", AbstractValue.Make(PolicyCommand((), None)))
         self._robot_state = self.DeclareVectorInputPort("robot_state", 36)
         self._human = self.DeclareAbstractInputPort("human_holds", AbstractValue.Make((None, None)))
+        if clearance is not None:
+            self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._state = self.DeclareAbstractState(AbstractValue.Make(ControllerState()))
         self._desired = self.DeclareDiscreteState(2 * len(actuators))
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._update)
@@ -146,13 +170,16 @@ class DualArmController(LeafSystem):
         q[: len(self._station_q)] = x[self._station_q]
         return q
 
-    def plan_assistance(self, assistance: Assistance, q_start: np.ndarray, t: float) -> list[Step]:
+    def plan_assistance(self, assistance: Assistance, q_start: np.ndarray, t: float,
+                        person_holds=()) -> list[Step]:
         steps, q = [], q_start.copy()
+        elsewhere = {o for o in person_holds if o}    # objects not where they were seen
         for delivery in (assistance.part, assistance.tool):
             plan = self._plan_delivery(delivery, q, delivery.position, t)
             if plan:
+                plan, q = self._cleared(plan, q, frozenset(elsewhere | {delivery.object_id}), t)
                 steps += plan
-                q = plan[-1].q
+            elsewhere.add(delivery.object_id)
         return steps
 
     def _plan_delivery(self, delivery: Delivery, q: np.ndarray, position, t: float) -> list[Step]:
@@ -217,6 +244,85 @@ class DualArmController(LeafSystem):
                 Step("pause", arm, handover, what, duration=LET_GO_DELAY),
                 Step("release", arm, handover, what)] + path_away
 
+
+    # ---------------------------------------------------------------- swept clearance
+
+    def _cleared(self, steps: list[Step], q: np.ndarray, ignore: frozenset[str],
+                 t: float) -> tuple[list[Step], np.ndarray]:
+        """``steps`` (from q) with each move that passes closer than MIN_CLEARANCE to an
+        object not in ``ignore`` split into pieces that do not; when it is the other arm
+        that is in the way, that arm is first tucked back into its home pose. Returns
+        the steps and the configuration they end in."""
+        if self._clearance is None:
+            return steps, steps[-1].q if steps else q
+        out, tucked = [], None       # tucked: (arm, its joint indices, their home values)
+        for step in steps:
+            if step.kind != "move":
+                out.append(step)
+                continue
+            target = step.q.copy()
+            if tucked is not None and step.arm != tucked[0]:
+                target[tucked[1]] = tucked[2]
+            held = step.object_id if step.fingers == FINGERS_HOLD and step.object_id else None
+            first = self._clearance.along(q, target, step.arm, held, ignore)
+            other = other_arm(step.arm)
+            if first.distance < MIN_CLEARANCE and first.what == f"the {other} arm" and tucked is None:
+                home = self._planner.with_arm_at_sync(q, other)
+                if self._clearance.along(q, home, other, None, ignore).distance >= MIN_CLEARANCE:
+                    indices = self._planner.arm_indices(other)
+                    tucked = (other, indices, home[indices])
+                    out.append(Step("move", other, home))
+                    q = home
+                    target[indices] = home[indices]
+                    first = self._clearance.along(q, target, step.arm, held, ignore)
+            pieces = [target]
+            if first.distance < MIN_CLEARANCE:
+                split = self._split(step.arm, q, target, held, ignore)
+                record = (t, step.arm, f"carrying {held}" if held else "moving", first.what,
+                          round(first.distance, 4),
+                          tuple(np.round(self._planner.tcp_pose(q, step.arm).translation(), 3)),
+                          tuple(np.round(self._planner.tcp_pose(target, step.arm).translation(), 3)))
+                (self.tight if split is None else self.detours).append(record)
+                pieces = split or pieces
+            out += [replace(step, q=p, starts=step.starts if k == 0 else "")
+                    for k, p in enumerate(pieces)]
+            q = target
+        return out, q
+
+    def _split(self, arm, q0, q1, held, ignore) -> list[np.ndarray] | None:
+        """Waypoints from q0 (exclusive) to q1 that keep MIN_CLEARANCE, or None: the
+        TCP's straight line between the two, bisected, or failing that a line over a
+        raised middle point."""
+        ends = [self._planner.tcp_pose(q, arm) for q in (q0, q1)]
+        if not all(_points_down(X) for X in ends):
+            return None
+        middle = (ends[0].translation() + ends[1].translation()) / 2
+        for raise_by in (0.0,) + RAISES:
+            lifted = middle + [0.0, 0.0, raise_by]
+            try:
+                qm = self._planner.solve(arm, top_down(lifted), (q0 + q1) / 2).q
+            except UnreachableTarget:
+                continue
+            first = self._bisect(arm, q0, qm, held, ignore, 1)
+            second = self._bisect(arm, qm, q1, held, ignore, 1) if first is not None else None
+            if second is not None:
+                return first + second
+        return None
+
+    def _bisect(self, arm, q0, q1, held, ignore, depth) -> list[np.ndarray] | None:
+        if self._clearance.along(q0, q1, arm, held, ignore).distance >= MIN_CLEARANCE:
+            return [q1]
+        ends = [self._planner.tcp_pose(q, arm).translation() for q in (q0, q1)]
+        if depth == MAX_SPLITS:
+            return None
+        try:
+            qm = self._planner.solve(arm, top_down((ends[0] + ends[1]) / 2), (q0 + q1) / 2).q
+        except UnreachableTarget:
+            return None
+        first = self._bisect(arm, q0, qm, held, ignore, depth + 1)
+        second = self._bisect(arm, qm, q1, held, ignore, depth + 1) if first is not None else None
+        return None if second is None else first + second
+
     # ---------------------------------------------------------------- running
 
     def _update(self, context, state):
@@ -233,7 +339,9 @@ class DualArmController(LeafSystem):
             s = replace(s, returning=False, handled=None)
         if s.index >= len(s.steps) and command.placed != s.handled and \
                 isinstance(command.outcome, Assistance):
-            steps = self.plan_assistance(command.outcome, s.q, t)
+            if self._clearance is not None:
+                self._clearance.observe(self._poses.Eval(context))
+            steps = self.plan_assistance(command.outcome, s.q, t, self._human.Eval(context))
             s = replace(s, handled=command.placed, steps=tuple(steps), index=0, motion=None)
         s = self._advance(s, t, context)
         state.get_mutable_abstract_state(self._state).set_value(s)

@@ -1,0 +1,88 @@
+"""SweptClearance and the controller's use of it, on the real station geometry."""
+
+import numpy as np
+import pytest
+
+from tcirl_drake.learning.assistance import Assistance, Delivery
+from tcirl_drake.scenario import load_scenario
+from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station, grasp_offset
+from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
+from tcirl_drake.systems.dual_arm_controller import (MIN_CLEARANCE, DualArmController,
+                                                     handover_point, ready_point)
+from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.systems.swept_clearance import SweptClearance
+
+PAPER_4X3 = "scenarios/paper_4x3.yaml"
+
+
+@pytest.fixture(scope="module")
+def station():
+    return build_station(load_scenario(PAPER_4X3))
+
+
+@pytest.fixture(scope="module")
+def clearance(station):
+    scene = SceneIndex.of(station.plant, station.stock)
+    checker = SweptClearance(YUMI_POSE, scene, {o: grasp_offset("robot_left", info)
+                                                for o, info in scene.objects.items()})
+    context = station.create_context()
+    checker.observe(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(context)))
+    return checker
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return ArmPlanner(YUMI_POSE, seeds=4)
+
+
+@pytest.fixture(scope="module")
+def at_ready(planner):
+    q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
+    return planner.solve("left", top_down(ready_point("left")), q).q
+
+
+def _slot(station, object_id):
+    return next(i.position for i in station.stock if i.id == object_id)
+
+
+def test_a_straight_joint_move_down_into_the_stack_sweeps_the_neighbour(station, clearance,
+                                                                        planner, at_ready):
+    x, y, _ = _slot(station, "fastener_hex_2")
+    grasp = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT)), at_ready).q
+    direct = clearance.along(at_ready, grasp, "left", ignore=frozenset({"fastener_hex_2"}))
+    assert direct.distance < 0 and direct.what == "fastener_hex_3"
+    # at the grasp itself the fingers are clear of the neighbours
+    assert clearance.along(grasp, grasp, "left", ignore=frozenset({"fastener_hex_2"})).distance > 0.01
+    # without ignoring it, the object being grasped is the nearest
+    assert clearance.along(grasp, grasp, "left").what == "fastener_hex_2"
+
+
+def test_what_the_gripper_carries_is_checked_against_the_other_objects(station, clearance,
+                                                                       planner, at_ready):
+    x, y, _ = _slot(station, "fastener_hex_2")
+    grasp = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT)), at_ready).q
+    lifted = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT + 0.005)), grasp).q
+    empty = clearance.along(grasp, lifted, "left", ignore=frozenset({"fastener_hex_2"}))
+    carrying = clearance.along(grasp, lifted, "left", held="fastener_hex_2")
+    assert empty.distance > 0.01 and carrying.distance > 0.01   # straight up: clear
+    handover = planner.solve("left", top_down(handover_point("left")), at_ready).q
+    swept = clearance.along(grasp, handover, "left", held="fastener_hex_2")
+    assert swept.distance < 0 and swept.what.startswith(("fastener", "part"))
+
+
+def test_every_segment_of_a_planned_delivery_keeps_its_clearance(station, clearance, planner,
+                                                                 at_ready):
+    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
+                                   clearance=clearance)
+    kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
+    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", _slot(station, "fastener_hex_2"))
+    steps = controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    assert controller.failures == [] and controller.tight == []
+    q = at_ready
+    for step in steps:
+        if step.kind == "move":
+            held = step.object_id or None
+            c = clearance.along(q, step.q, step.arm, held, frozenset({"fastener_hex_2"}))
+            assert c.distance >= MIN_CLEARANCE, (step, c)
+            q = step.q
