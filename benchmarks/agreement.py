@@ -79,6 +79,8 @@ def main() -> None:
     parser.add_argument("--sizes", default="4x3,4x4")
     parser.add_argument("--states", default="task,all")
     parser.add_argument("--exact-table-size", type=int, default=EXACT_TABLE_SIZE)
+    parser.add_argument("--tail-exact", type=int, default=0,
+                        help="value the rest of a rollout exactly once this few cells are left")
     args = parser.parse_args()
     demo = AssemblyGrid(2, 2)
     kinds = args.states.split(",")
@@ -94,7 +96,8 @@ def main() -> None:
             weights = maxent_irl(demo, [style.placement_order(demo)] * 3).weights
             vf = value_iteration(mdp, weights, GAMMA, geometry)
             planner = RecedingHorizonPlanner(grid, weights, GAMMA,
-                                             exact_table_size=args.exact_table_size)
+                                             exact_table_size=args.exact_table_size,
+                                             tail_exact=args.tail_exact)
             cells = []
             for kind in kinds:
                 states = task_states(vf) if kind == "task" else all_states(mdp)

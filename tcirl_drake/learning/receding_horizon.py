@@ -53,6 +53,7 @@ class RecedingHorizonPlanner:
     horizon: int = DEFAULT_HORIZON
     refine: int = DEFAULT_REFINE
     exact_table_size: int = EXACT_TABLE_SIZE
+    tail_exact: int = 0
     _lookup: np.ndarray = field(init=False, repr=False)
     exact_free_cells: int = field(init=False)
 
@@ -112,8 +113,13 @@ class RecedingHorizonPlanner:
                                for k in range(0, len(occupied), per_pass)])
 
     def _choose_exactly(self, occupied: np.ndarray, last: np.ndarray, k: int) -> np.ndarray:
+        free, q = self._exact_q(occupied, last, k)
+        return free[np.arange(len(occupied)), np.argmax(q, axis=1)]
+
+    def _exact_q(self, occupied: np.ndarray, last: np.ndarray, k: int):
         """Eq. 22-23 over what is reachable from each state: V(S, j) for every subset S of
-        its k free cells filled since, j in S the last, nearly-full subsets first."""
+        its k free cells filled since, j in S the last, nearly-full subsets first. Returns
+        the free cells [B, k] and the exact Q of each from the state itself."""
         batch = len(occupied)
         free = np.nonzero(~occupied)[1].reshape(batch, k)                   # [B, k]
         subsets = np.arange(1 << k)
@@ -143,7 +149,7 @@ class RecedingHorizonPlanner:
         aa = np.broadcast_to(np.arange(k)[None, :], shape)
         codes = feature_codes(tables, (b * (1 << k)).ravel(), np.repeat(last, k), free.ravel())
         q = self._lookup[codes].reshape(shape) + self.gamma * value[b, 1 << aa, aa]
-        return free[np.arange(batch), np.argmax(q, axis=1)]
+        return free, q
 
     def _choose(self, occupied: np.ndarray, last: np.ndarray, n_free: int) -> np.ndarray:
         batch = len(occupied)
@@ -190,6 +196,10 @@ class RecedingHorizonPlanner:
             last = free[rows, best]
             occupied[rows, last] = True
             n_free -= 1
+        if 0 < n_free <= self.tail_exact:
+            # the rest of the task is small enough to value exactly, not cut off
+            _, q = self._exact_q(occupied, last, n_free)
+            total += discount * q.max(axis=1)
         return total
 
     def _rewards(self, occupied: np.ndarray, last: np.ndarray, free: np.ndarray) -> np.ndarray:

@@ -177,7 +177,7 @@ class DualArmController(LeafSystem):
         for delivery in (assistance.part, assistance.tool):
             plan = self._plan_delivery(delivery, q, delivery.position, t)
             if plan:
-                plan, q = self._cleared(plan, q, frozenset(elsewhere | {delivery.object_id}), t)
+                plan, q = self._cleared(plan, q, frozenset(elsewhere), delivery.object_id, t)
                 steps += plan
             elsewhere.add(delivery.object_id)
         return steps
@@ -247,24 +247,36 @@ class DualArmController(LeafSystem):
 
     # ---------------------------------------------------------------- swept clearance
 
-    def _cleared(self, steps: list[Step], q: np.ndarray, ignore: frozenset[str],
+    def _cleared(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str], target: str,
                  t: float) -> tuple[list[Step], np.ndarray]:
-        """``steps`` (from q) with each move that passes closer than MIN_CLEARANCE to an
-        object not in ``ignore`` split into pieces that do not; when it is the other arm
-        that is in the way, that arm is first tucked back into its home pose. Returns
-        the steps and the configuration they end in."""
+        """``steps`` (from q, delivering ``target``) with each move that passes closer
+        than MIN_CLEARANCE to an object not ``elsewhere`` split into pieces that do not
+        (the target itself: closer than touching, before it is grasped); when it is the
+        other arm that is in the way, that arm is first tucked back into its home pose.
+        Returns the steps and the configuration they end in."""
         if self._clearance is None:
             return steps, steps[-1].q if steps else q
         out, tucked = [], None       # tucked: (arm, its joint indices, their home values)
+        taken = {}                   # the waypoints of each move so far, by its two ends
+        q = q.copy()
+        away = set(elsewhere)        # not where the checker last saw them
         for step in steps:
             if step.kind != "move":
+                if step.kind == "release":
+                    away.add(step.object_id)
                 out.append(step)
                 continue
-            target = step.q.copy()
+            ignore = frozenset(away)
+            allowance = {} if target in away else {target: MIN_CLEARANCE}
+            goal = step.q.copy()
             if tucked is not None and step.arm != tucked[0]:
-                target[tucked[1]] = tucked[2]
+                goal[tucked[1]] = tucked[2]
+            # the fingers as they will be commanded (IK leaves them as it found them)
+            for arm in ARMS:
+                opening = step.fingers if arm == step.arm else FINGERS_OPEN
+                q[self._finger_q[arm]] = goal[self._finger_q[arm]] = opening
             held = step.object_id if step.fingers == FINGERS_HOLD and step.object_id else None
-            first = self._clearance.along(q, target, step.arm, held, ignore)
+            first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
             other = other_arm(step.arm)
             if first.distance < MIN_CLEARANCE and first.what == f"the {other} arm" and tucked is None:
                 home = self._planner.with_arm_at_sync(q, other)
@@ -273,24 +285,49 @@ class DualArmController(LeafSystem):
                     tucked = (other, indices, home[indices])
                     out.append(Step("move", other, home))
                     q = home
-                    target[indices] = home[indices]
-                    first = self._clearance.along(q, target, step.arm, held, ignore)
-            pieces = [target]
+                    goal[indices] = home[indices]
+                    first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
+            pieces = [goal]
             if first.distance < MIN_CLEARANCE:
-                split = self._split(step.arm, q, target, held, ignore)
+                def clear(a, b, arm=step.arm, held=held, ignore=ignore, allowance=allowance):
+                    return self._clearance.along(a, b, arm, held, ignore, allowance).distance >= MIN_CLEARANCE
+                split = self._way_back(taken, q, goal, step.arm, clear) or \
+                    self._split(step.arm, q, goal, clear)
                 record = (t, step.arm, f"carrying {held}" if held else "moving", first.what,
                           round(first.distance, 4),
                           tuple(np.round(self._planner.tcp_pose(q, step.arm).translation(), 3)),
-                          tuple(np.round(self._planner.tcp_pose(target, step.arm).translation(), 3)))
+                          tuple(np.round(self._planner.tcp_pose(goal, step.arm).translation(), 3)))
                 (self.tight if split is None else self.detours).append(record)
                 pieces = split or pieces
+            taken[self._key(q, goal, step.arm)] = pieces
             out += [replace(step, q=p, starts=step.starts if k == 0 else "")
                     for k, p in enumerate(pieces)]
-            q = target
+            q = goal
         return out, q
 
-    def _split(self, arm, q0, q1, held, ignore) -> list[np.ndarray] | None:
-        """Waypoints from q0 (exclusive) to q1 that keep MIN_CLEARANCE, or None: the
+    def _key(self, q0, q1, arm) -> tuple[bytes, bytes]:
+        k = self._planner.arm_indices(arm)
+        return q0[k].tobytes(), q1[k].tobytes()
+
+    def _way_back(self, taken, q0, q1, arm, clear) -> list[np.ndarray] | None:
+        """The waypoints of an earlier move from q1 to q0, reversed, if they keep clear
+        now (a lift retraces a descent that had to be split, with the object held)."""
+        back = taken.get(self._key(q1, q0, arm))
+        if back is None or len(back) < 2:
+            return None
+        way = [p.copy() for p in back[-2::-1]] + [q1]
+        for p in way[:-1]:
+            for a in ARMS:
+                p[self._finger_q[a]] = q1[self._finger_q[a]]
+        start = q0
+        for p in way:
+            if not clear(start, p):
+                return None
+            start = p
+        return way
+
+    def _split(self, arm, q0, q1, clear) -> list[np.ndarray] | None:
+        """Waypoints from q0 (exclusive) to q1 whose segments are all ``clear``, or None: the
         TCP's straight line between the two, bisected, or failing that a line over a
         raised middle point."""
         ends = [self._planner.tcp_pose(q, arm) for q in (q0, q1)]
@@ -303,14 +340,14 @@ class DualArmController(LeafSystem):
                 qm = self._planner.solve(arm, top_down(lifted), (q0 + q1) / 2).q
             except UnreachableTarget:
                 continue
-            first = self._bisect(arm, q0, qm, held, ignore, 1)
-            second = self._bisect(arm, qm, q1, held, ignore, 1) if first is not None else None
+            first = self._bisect(arm, q0, qm, clear, 1)
+            second = self._bisect(arm, qm, q1, clear, 1) if first is not None else None
             if second is not None:
                 return first + second
         return None
 
-    def _bisect(self, arm, q0, q1, held, ignore, depth) -> list[np.ndarray] | None:
-        if self._clearance.along(q0, q1, arm, held, ignore).distance >= MIN_CLEARANCE:
+    def _bisect(self, arm, q0, q1, clear, depth) -> list[np.ndarray] | None:
+        if clear(q0, q1):
             return [q1]
         ends = [self._planner.tcp_pose(q, arm).translation() for q in (q0, q1)]
         if depth == MAX_SPLITS:
@@ -319,8 +356,8 @@ class DualArmController(LeafSystem):
             qm = self._planner.solve(arm, top_down((ends[0] + ends[1]) / 2), (q0 + q1) / 2).q
         except UnreachableTarget:
             return None
-        first = self._bisect(arm, q0, qm, held, ignore, depth + 1)
-        second = self._bisect(arm, qm, q1, held, ignore, depth + 1) if first is not None else None
+        first = self._bisect(arm, q0, qm, clear, depth + 1)
+        second = self._bisect(arm, qm, q1, clear, depth + 1) if first is not None else None
         return None if second is None else first + second
 
     # ---------------------------------------------------------------- running

@@ -116,10 +116,14 @@ class SweptClearance:
                                        body_poses[self._station_bodies[o]])
 
     def along(self, q0: np.ndarray, q1: np.ndarray, arm: str, held: str | None = None,
-              ignore: frozenset[str] = frozenset()) -> Clearance:
+              ignore: frozenset[str] = frozenset(), allowance: dict[str, float] | None = None
+              ) -> Clearance:
         """The smallest distance between ``arm`` (and ``held``, carried in its gripper)
         and any object not in ``ignore`` or the other arm, on the way from q0 to q1
-        (YuMi positions in ArmPlanner order), sampled every SAMPLE_STEP of joint travel."""
+        (YuMi positions in ArmPlanner order), sampled every SAMPLE_STEP of joint travel.
+        ``allowance`` (object -> m) is added to an object's distance: the object about to
+        be grasped may come closer than the others, the fingers close around it."""
+        allowance = allowance or {}
         q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
         samples = max(2, int(math.ceil(np.max(np.abs(q1 - q0)) / SAMPLE_STEP)) + 1)
         moving = {f"arm:{arm}"} | ({held} if held else set())
@@ -149,8 +153,9 @@ class SweptClearance:
                     other = a
                 else:
                     continue
-                if pair.distance < worst.distance:
-                    worst = Clearance(pair.distance, other.replace("arm:", "the ") +
+                distance = pair.distance + allowance.get(other, 0.0)
+                if distance < worst.distance:
+                    worst = Clearance(distance, other.replace("arm:", "the ") +
                                       (" arm" if other.startswith("arm:") else ""), float(s))
         if carried is not None:
             filters.RemoveDeclaration(carried)
