@@ -86,3 +86,51 @@ def test_every_segment_of_a_planned_delivery_keeps_its_clearance(station, cleara
             c = clearance.along(q, step.q, step.arm, held, frozenset({"fastener_hex_2"}))
             assert c.distance >= MIN_CLEARANCE, (step, c)
             q = step.q
+
+
+def test_a_lift_retraces_the_waypoints_of_a_descent_that_had_to_be_split(station, clearance,
+                                                                          planner, at_ready):
+    x, y, _ = _slot(station, "fastener_hex_2")
+    at = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT)), at_ready).q
+    above = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT + 0.06)), at).q
+    middle = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT + 0.03)), at).q
+    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
+                                   clearance=clearance)
+    taken = {controller._key(above, at, "left"): [middle, at]}    # the descent, split once
+    arm = planner.arm_indices("left")
+    way = controller._way_back(taken, at, above, "left", lambda a, b: True)
+    assert [list(p[arm]) for p in way] == [list(middle[arm]), list(above[arm])]
+    assert controller._way_back(taken, at, above, "left", lambda a, b: False) is None
+    assert controller._way_back(taken, above, at, "left", lambda a, b: True) is None  # same way
+    # and the real check: lifting the fastener back up that way keeps clear of the stack
+    assert controller._way_back(taken, at, above, "left", lambda a, b: clearance.along(
+        a, b, "left", "fastener_hex_2").distance >= MIN_CLEARANCE) is not None
+
+
+def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station, clearance,
+                                                                        planner, at_ready):
+    from tcirl_drake.systems.dual_arm_controller import TRANSIT_HEIGHT, ControllerState
+    from tcirl_drake.systems.motion import Motion
+    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
+                                   clearance=clearance)
+    kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
+    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", _slot(station, "fastener_hex_2"))
+    steps = controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    k = [s.kind for s in steps].index("grasp") - 1            # the last move down
+    before = steps[k - 1].q
+    motion = Motion.timed(before, steps[k].q, 10.0, controller._velocity_limits)
+    t = 10.0 + motion.duration / 2
+    s = ControllerState(steps=tuple(steps), index=k, motion=motion, q=before)
+    aborted = controller._abort(s, t)
+    now = motion.sample(t)[0]
+    np.testing.assert_array_equal(aborted.q, now)            # no jump back to the move's start
+    first = aborted.steps[0]
+    assert first.kind == "move" and first.arm == "left"
+    assert planner.tcp_pose(first.q, "left").translation()[2] > TRANSIT_HEIGHT - 0.005
+    q = now
+    for step in aborted.steps:
+        assert step.kind == "move"
+        assert clearance.along(q, step.q, "left", None, frozenset(),
+                               {"fastener_hex_2": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
+        q = step.q
+    assert aborted.returning and aborted.index == 0

@@ -50,6 +50,8 @@ LET_GO_DELAY = 0.4
 MIN_CLEARANCE = 0.005            # an arm's closest approach to an object it is not after (m)
 MAX_SPLITS = 4                   # a segment is split into at most 2^MAX_SPLITS pieces
 RAISES = (0.06, 0.12)            # how far the middle of a split segment may be lifted (m)
+BRANCH_JUMP = 0.5                # rad: a joint change this large between 3 cm apart poses is
+                                 # IK switching branch, not moving along the line
 
 
 def other_arm(arm: str) -> str:
@@ -68,6 +70,11 @@ def handover_point(hand: str) -> tuple[float, float, float]:
     the person uses for the stack, so a hand fetching from the stack never stops next to
     an object held out (the tracker could not tell that from taking it)."""
     return (0.24, 0.16 if hand == "right" else -0.16, 0.17)
+
+
+def _largest_step(qs) -> float:
+    """The largest single-joint change between consecutive configurations (rad)."""
+    return max((float(np.max(np.abs(b - a))) for a, b in zip(qs, qs[1:])), default=0.0)
 
 
 def _points_down(X: RigidTransform) -> bool:
@@ -221,11 +228,23 @@ class DualArmController(LeafSystem):
                 return None
 
         high = waypoint((x, y, TRANSIT_HEIGHT), q)
+        heights = np.arange(h + APPROACH_HEIGHT, h, -DESCENT_STEP)    # a vertical line
         down, seed = [], q if high is None else high
-        for z in np.arange(h + APPROACH_HEIGHT, h, -DESCENT_STEP):   # a vertical line
+        for z in heights:
             seed = solve(arm, top_down((x, y, z)), seed, f"above {what}").q
             down.append(seed)
         at = solve(arm, top_down((x, y, h)), seed, what).q
+        if _largest_step(down + [at]) > BRANCH_JUMP:
+            # IK changed branch on the way down (the seeded solve failed and a restart
+            # found another), so the last few centimetres would swing the wrist among the
+            # neighbours: build the line from the grasp up instead, and change branch up
+            # where there is room.
+            up, seed = [], at
+            for z in heights[::-1]:
+                seed = solve(arm, top_down((x, y, z)), seed, f"above {what}").q
+                up.append(seed)
+            if _largest_step([at] + up) < _largest_step(down + [at]):
+                down = up[::-1]
         hx, hy, hz = handover_point(delivery.hand)
         over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0])
         handover = solve(arm, top_down((hx, hy, hz)), down[0] if over is None else over,
@@ -371,7 +390,9 @@ class DualArmController(LeafSystem):
         busy = s.index < len(s.steps)
         if busy and not s.returning and command.placed != s.handled and \
                 s.steps[s.index].kind not in ("pause", "release"):
-            s = self._abort(s, t)
+            if self._clearance is not None:
+                self._clearance.observe(self._poses.Eval(context))
+            s = self._abort(s, t, self._human.Eval(context))
         elif not busy and s.returning:
             s = replace(s, returning=False, handled=None)
         if s.index >= len(s.steps) and command.placed != s.handled and \
@@ -391,12 +412,15 @@ class DualArmController(LeafSystem):
             v[self._finger_q[arm]] = 0.0
         state.get_mutable_discrete_state().set_value(np.concatenate([q[self._act_q], v[self._act_q]]))
 
-    def _abort(self, s: ControllerState, t: float) -> ControllerState:
+    def _abort(self, s: ControllerState, t: float, person_holds=()) -> ControllerState:
         """The observed state moved on during a delivery (the person did something else):
-        put back what the gripper holds, go home, and plan afresh."""
+        from where the arm is now, put back what the gripper holds, rise clear of the
+        stack, go home, and plan afresh (each move checked like a delivery's)."""
         step = s.steps[s.index]
         arm = step.arm
         held = s.held[ARMS.index(arm)]
+        if s.motion is not None:       # stop where the arm is, not where the move began
+            s = replace(s, q=s.motion.sample(t)[0], motion=None)
         try:
             home = self._planner.solve(arm, top_down(ready_point(arm)), s.q, "the ready pose").q
         except UnreachableTarget:
@@ -408,7 +432,16 @@ class DualArmController(LeafSystem):
             steps = [Step("move", arm, above, held, FINGERS_HOLD),
                      Step("move", arm, at, held, FINGERS_HOLD), Step("release", arm, at, held),
                      Step("move", arm, above)]
+        else:
+            x, y, z = self._planner.tcp_pose(s.q, arm).translation()
+            if z < TRANSIT_HEIGHT:
+                try:
+                    steps = [Step("move", arm, self._planner.solve(
+                        arm, top_down((x, y, TRANSIT_HEIGHT)), s.q, "a pose above the stack").q)]
+                except UnreachableTarget:
+                    pass
         steps.append(Step("move", arm, home))
+        steps, _ = self._cleared(steps, s.q, frozenset(o for o in person_holds if o), held or "", t)
         return replace(s, steps=tuple(steps), index=0, motion=None, since=None, returning=True)
 
     def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
