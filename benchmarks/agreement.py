@@ -14,7 +14,11 @@ The planner solves a state exactly once few cells are free (its ``exact_table_si
 budget: at most 11 free on 4 x 3 and 4 x 4); ``--exact-table-size 0`` measures its
 rollout decisions alone, which is what decides the early steps of a large grid.
 
+``--tail-exact K`` values the end of a rollout exactly once K or fewer cells are left (the
+planner's ``tail_exact``, off by default: not yet measured over all styles).
+
     python benchmarks/agreement.py [--sizes 4x3,4x4] [--states task,all] [--exact-table-size N]
+                                   [--tail-exact K]
 """
 
 from __future__ import annotations

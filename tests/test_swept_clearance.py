@@ -83,9 +83,10 @@ def test_every_segment_of_a_planned_delivery_keeps_its_clearance(station, cleara
     for step in steps:
         if step.kind == "move":
             held = step.object_id or None
-            c = clearance.along(q, step.q, step.arm, held, frozenset({"fastener_hex_2"}))
-            assert c.distance >= MIN_CLEARANCE, (step, c)
-            q = step.q
+            for p in (*step.via, step.q):          # a re-routed move passes its waypoints
+                c = clearance.along(q, p, step.arm, held, frozenset({"fastener_hex_2"}))
+                assert c.distance >= MIN_CLEARANCE, (step, c)
+                q = p
 
 
 def test_a_lift_retraces_the_waypoints_of_a_descent_that_had_to_be_split(station, clearance,
@@ -130,7 +131,8 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
     q = now
     for step in aborted.steps:
         assert step.kind == "move"
-        assert clearance.along(q, step.q, "left", None, frozenset(),
-                               {"fastener_hex_2": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
-        q = step.q
+        for p in (*step.via, step.q):
+            assert clearance.along(q, p, "left", None, frozenset(),
+                                   {"fastener_hex_2": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
+            q = p
     assert aborted.returning and aborted.index == 0

@@ -258,3 +258,22 @@ def test_human_varies_the_kinds_it_picks_between_demonstrations(scene):
         part = next(step.object_id for step in s.steps if step.kind == "grasp")
         shapes.add(scene.objects[part].kind.get("shape"))
     assert shapes == {"square", "hex", "crisscross"}
+
+
+def test_a_motion_through_waypoints_passes_each_without_stopping():
+    from tcirl_drake.systems.motion import Motion
+    limits = np.ones(2)
+    a, b, c = np.zeros(2), np.array([1.0, 0.0]), np.array([1.0, 2.0])
+    motion = Motion.timed(a, c, 0.0, limits, via=(b,))
+    straight = Motion.timed(a, b, 0.0, limits)
+    assert motion.duration == pytest.approx(1.5 * (2 + 4))     # pieces of 1 and 2 rad at 0.5 rad/s
+    np.testing.assert_allclose(motion.sample(0.0)[0], a)
+    np.testing.assert_allclose(motion.sample(motion.t1)[0], c)
+    # the corner is reached a third of the way along s, moving
+    t_corner = next(t for t in np.linspace(0, motion.t1, 100001) if motion.sample(t)[0][1] > 0)
+    assert np.linalg.norm(motion.sample(t_corner)[1]) > 0.1
+    np.testing.assert_allclose(motion.sample(t_corner)[0], b, atol=1e-3)
+    # no joint faster than the speed fraction (half) of its limit, on either piece
+    speeds = np.array([motion.sample(t)[1] for t in np.linspace(0, motion.t1, 2001)])
+    assert np.abs(speeds).max() <= 0.5 + 1e-9
+    assert straight.via == () and straight.breaks == (0.0, 1.0)

@@ -53,7 +53,7 @@ class RecedingHorizonPlanner:
     horizon: int = DEFAULT_HORIZON
     refine: int = DEFAULT_REFINE
     exact_table_size: int = EXACT_TABLE_SIZE
-    tail_exact: int = 0
+    tail_exact: int = 0           # value a rollout's last tail_exact cells exactly (0: off)
     _lookup: np.ndarray = field(init=False, repr=False)
     exact_free_cells: int = field(init=False)
 

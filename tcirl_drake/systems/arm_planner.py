@@ -79,13 +79,15 @@ class ArmPlanner:
         pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.5)
         return min((p.distance for p in pairs), default=math.inf)
 
-    def solve(self, arm: str, X_WT: RigidTransform, q_seed: np.ndarray, what: str = "the target"
-              ) -> IkSolution:
-        """q reaching TCP pose X_WT with ``arm``; every other joint stays at q_seed."""
+    def solve(self, arm: str, X_WT: RigidTransform, q_seed: np.ndarray, what: str = "the target",
+              near_seed: bool = False) -> IkSolution:
+        """q reaching TCP pose X_WT with ``arm``; every other joint stays at q_seed. With
+        ``near_seed`` only q_seed starts the solver (no restarts from elsewhere), for a
+        waypoint that must stay on the same IK branch as its neighbours."""
         q_seed = np.asarray(q_seed, float)
         arm_q = self.arm_indices(arm)
-        seeds = [q_seed, self.with_arm_at_sync(q_seed, arm)]
-        for _ in range(self.seeds - 2):
+        seeds = [q_seed] if near_seed else [q_seed, self.with_arm_at_sync(q_seed, arm)]
+        for _ in range(0 if near_seed else self.seeds - 2):
             random = q_seed.copy()
             random[arm_q] = self._rng.uniform(self.lower[arm_q], self.upper[arm_q])
             seeds.append(random)

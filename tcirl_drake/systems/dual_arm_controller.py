@@ -92,6 +92,7 @@ class Step(Immutable):
     duration: float = 0.0          # pause
     back: tuple = ()               # (q above the slot, q at the slot): to put the object back
     starts: str = ""               # the object whose delivery begins with this step
+    via: tuple = ()                # move: waypoints to pass through on the way to q
 
 
 @dataclass(frozen=True)
@@ -319,8 +320,7 @@ class DualArmController(LeafSystem):
                 (self.tight if split is None else self.detours).append(record)
                 pieces = split or pieces
             taken[self._key(q, goal, step.arm)] = pieces
-            out += [replace(step, q=p, starts=step.starts if k == 0 else "")
-                    for k, p in enumerate(pieces)]
+            out.append(replace(step, q=goal, via=tuple(pieces[:-1])))
             q = goal
         return out, q
 
@@ -356,7 +356,7 @@ class DualArmController(LeafSystem):
         for raise_by in (0.0,) + RAISES:
             lifted = middle + [0.0, 0.0, raise_by]
             try:
-                qm = self._planner.solve(arm, top_down(lifted), (q0 + q1) / 2).q
+                qm = self._planner.solve(arm, top_down(lifted), (q0 + q1) / 2, near_seed=True).q
             except UnreachableTarget:
                 continue
             first = self._bisect(arm, q0, qm, clear, 1)
@@ -372,7 +372,8 @@ class DualArmController(LeafSystem):
         if depth == MAX_SPLITS:
             return None
         try:
-            qm = self._planner.solve(arm, top_down((ends[0] + ends[1]) / 2), (q0 + q1) / 2).q
+            qm = self._planner.solve(arm, top_down((ends[0] + ends[1]) / 2), (q0 + q1) / 2,
+                                     near_seed=True).q
         except UnreachableTarget:
             return None
         first = self._bisect(arm, q0, qm, clear, depth + 1)
@@ -454,7 +455,8 @@ class DualArmController(LeafSystem):
                         self.started.append((t, step.starts, step.arm))
                     fingers = list(s.fingers)
                     fingers[arm_k] = step.fingers
-                    s = replace(s, motion=Motion.timed(s.q, step.q, t, self._velocity_limits),
+                    s = replace(s, motion=Motion.timed(s.q, step.q, t, self._velocity_limits,
+                                                       via=step.via),
                                 fingers=tuple(fingers))
                 if t < s.motion.t1:
                     return s
