@@ -27,6 +27,18 @@ from tcirl_drake.models import PACKAGE_NAME, YUMI_URL, add_model_package
 from tcirl_drake.yumi import ARM_JOINTS, ARM_SIDE, SYNC_POSE_DEG
 
 
+def add_robot_and_desk(plant, yumi_pose: RigidTransform, robot_url: str = YUMI_URL) -> Parser:
+    """The YuMi and the desk, welded as in the station, into a planning plant (with no
+    free bodies unless the caller adds them with the returned parser)."""
+    parser = Parser(plant)
+    add_model_package(parser)
+    parser.AddModels(url=robot_url)
+    parser.AddModels(url=f"package://{PACKAGE_NAME}/workspace/desk.sdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("yumi_body"), yumi_pose)
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("desk"))
+    return parser
+
+
 class UnreachableTarget(RuntimeError):
     """No arm configuration reaches the target within the tolerances."""
 
@@ -45,13 +57,7 @@ class ArmPlanner:
                  angle_tolerance: float = math.radians(2.0), seeds: int = 12, seed: int = 0):
         builder = DiagramBuilder()
         self.plant, self.scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-        parser = Parser(self.plant)
-        add_model_package(parser)
-        parser.AddModels(url=robot_url)
-        parser.AddModels(url=f"package://{PACKAGE_NAME}/workspace/desk.sdf")
-        self.plant.WeldFrames(self.plant.world_frame(), self.plant.GetFrameByName("yumi_body"),
-                              yumi_pose)
-        self.plant.WeldFrames(self.plant.world_frame(), self.plant.GetFrameByName("desk"))
+        add_robot_and_desk(self.plant, yumi_pose, robot_url)
         self.plant.Finalize()
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()

@@ -18,13 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometryId, GeometrySet
 from pydrake.math import RigidTransform
-from pydrake.multibody.parsing import (AddModel, ModelDirective, ModelDirectives, Parser,
+from pydrake.multibody.parsing import (AddModel, ModelDirective, ModelDirectives,
                                        ProcessModelDirectives)
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
-from tcirl_drake.models import (PACKAGE_NAME, YUMI_URL, add_model_package, object_body_name,
-                                object_model_file)
+from tcirl_drake.models import YUMI_URL, object_body_name, object_model_file
+from tcirl_drake.systems.arm_planner import add_robot_and_desk
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.yumi import ARM_SIDE
 
@@ -55,16 +55,10 @@ class SweptClearance:
         """``grasp_offsets``: object id -> where it sits in a gripper's base frame."""
         builder = DiagramBuilder()
         self.plant, self.scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-        parser = Parser(self.plant)
-        add_model_package(parser)
-        parser.AddModels(url=robot_url)
-        parser.AddModels(url=f"package://{PACKAGE_NAME}/workspace/desk.sdf")
+        parser = add_robot_and_desk(self.plant, yumi_pose, robot_url)
         ProcessModelDirectives(ModelDirectives(directives=[
             ModelDirective(add_model=AddModel(name=o, file=object_model_file(info)))
             for o, info in scene.objects.items()]), self.plant, parser)
-        self.plant.WeldFrames(self.plant.world_frame(), self.plant.GetFrameByName("yumi_body"),
-                              yumi_pose)
-        self.plant.WeldFrames(self.plant.world_frame(), self.plant.GetFrameByName("desk"))
         self.plant.Finalize()
         self._filter_static_pairs(scene)
         self._diagram = builder.Build()
