@@ -349,31 +349,23 @@ class DualArmController(LeafSystem):
         """Waypoints from q0 (exclusive) to q1 whose segments are all ``clear``, or None: the
         TCP's straight line between the two, bisected, or failing that a line over a
         raised middle point."""
-        ends = [self._planner.tcp_pose(q, arm) for q in (q0, q1)]
-        if not all(_points_down(X) for X in ends):
+        if not all(_points_down(self._planner.tcp_pose(q, arm)) for q in (q0, q1)):
             return None
-        middle = (ends[0].translation() + ends[1].translation()) / 2
         for raise_by in (0.0,) + RAISES:
-            lifted = middle + [0.0, 0.0, raise_by]
-            try:
-                qm = self._planner.solve(arm, top_down(lifted), (q0 + q1) / 2, near_seed=True).q
-            except UnreachableTarget:
-                continue
-            first = self._bisect(arm, q0, qm, clear, 1)
-            second = self._bisect(arm, qm, q1, clear, 1) if first is not None else None
-            if second is not None:
-                return first + second
+            way = self._bisect(arm, q0, q1, clear, 0, raise_by)
+            if way is not None:
+                return way
         return None
 
-    def _bisect(self, arm, q0, q1, clear, depth) -> list[np.ndarray] | None:
+    def _bisect(self, arm, q0, q1, clear, depth, raise_by=0.0) -> list[np.ndarray] | None:
         if clear(q0, q1):
             return [q1]
-        ends = [self._planner.tcp_pose(q, arm).translation() for q in (q0, q1)]
         if depth == MAX_SPLITS:
             return None
+        ends = [self._planner.tcp_pose(q, arm).translation() for q in (q0, q1)]
+        middle = (ends[0] + ends[1]) / 2 + [0.0, 0.0, raise_by]
         try:
-            qm = self._planner.solve(arm, top_down((ends[0] + ends[1]) / 2), (q0 + q1) / 2,
-                                     near_seed=True).q
+            qm = self._planner.solve(arm, top_down(middle), (q0 + q1) / 2, near_seed=True).q
         except UnreachableTarget:
             return None
         first = self._bisect(arm, q0, qm, clear, depth + 1)
@@ -381,6 +373,13 @@ class DualArmController(LeafSystem):
         return None if second is None else first + second
 
     # ---------------------------------------------------------------- running
+
+    def _observe(self, context) -> tuple:
+        """Before planning: the swept check sees the objects where they are now; returns
+        what the person holds (those are not where they were seen)."""
+        if self._clearance is not None:
+            self._clearance.observe(self._poses.Eval(context))
+        return self._human.Eval(context)
 
     def _update(self, context, state):
         t = context.get_time()
@@ -391,16 +390,12 @@ class DualArmController(LeafSystem):
         busy = s.index < len(s.steps)
         if busy and not s.returning and command.placed != s.handled and \
                 s.steps[s.index].kind not in ("pause", "release"):
-            if self._clearance is not None:
-                self._clearance.observe(self._poses.Eval(context))
-            s = self._abort(s, t, self._human.Eval(context))
+            s = self._abort(s, t, self._observe(context))
         elif not busy and s.returning:
             s = replace(s, returning=False, handled=None)
         if s.index >= len(s.steps) and command.placed != s.handled and \
                 isinstance(command.outcome, Assistance):
-            if self._clearance is not None:
-                self._clearance.observe(self._poses.Eval(context))
-            steps = self.plan_assistance(command.outcome, s.q, t, self._human.Eval(context))
+            steps = self.plan_assistance(command.outcome, s.q, t, self._observe(context))
             s = replace(s, handled=command.placed, steps=tuple(steps), index=0, motion=None)
         s = self._advance(s, t, context)
         state.get_mutable_abstract_state(self._state).set_value(s)

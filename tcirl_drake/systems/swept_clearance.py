@@ -35,7 +35,6 @@ SAMPLE_STEP = 0.02   # rad: the largest joint change between two samples of a se
 class Clearance:
     distance: float          # m, smallest signed distance along the segment (inf: none near)
     what: str = ""           # the object or arm that came closest
-    fraction: float = 0.0    # where along the segment (0 = start, 1 = end)
 
 
 def _arm_of(body_name: str) -> str | None:
@@ -85,7 +84,7 @@ class SweptClearance:
         self._gripper = {arm: self.plant.GetBodyByName(f"gripper_{side}_base")
                          for arm, side in ARM_SIDE.items()}
         # the YuMi's joints come first in both this plant and the ArmPlanner's
-        self._yumi_positions = self.plant.num_positions(yumi)
+        self._yumi, self._yumi_positions = yumi, self.plant.num_positions(yumi)
 
     def _filter_static_pairs(self, scene: SceneIndex) -> None:
         """Only pairs with an arm in them are ever asked for: leave the objects against
@@ -132,8 +131,7 @@ class SweptClearance:
                 self._geometries([held]), self._geometries(set(self._object_body) - skip)))
         for s in np.linspace(0.0, 1.0, samples):
             q = q0 + s * (q1 - q0)
-            self.plant.SetPositions(self._plant_context, self.plant.GetModelInstanceByName("yumi"),
-                                    q[: self._yumi_positions])
+            self.plant.SetPositions(self._plant_context, self._yumi, q[: self._yumi_positions])
             if held:
                 X_WG = self.plant.EvalBodyPoseInWorld(self._plant_context, self._gripper[arm])
                 self.plant.SetFreeBodyPose(self._plant_context, self._object_body[held],
@@ -150,7 +148,7 @@ class SweptClearance:
                 distance = pair.distance + allowance.get(other, 0.0)
                 if distance < worst.distance:
                     worst = Clearance(distance, other.replace("arm:", "the ") +
-                                      (" arm" if other.startswith("arm:") else ""), float(s))
+                                      (" arm" if other.startswith("arm:") else ""))
         if carried is not None:
             filters.RemoveDeclaration(carried)
             self.plant.SetFreeBodyPose(self._plant_context, self._object_body[held], seen_at)
