@@ -21,8 +21,8 @@ from tcirl_drake.learning.model import (PLANNERS, LearningSettings, extend_task_
                                         learn_task_model)
 from tcirl_drake.learning.planning import END
 from tcirl_drake.main_job import run_scenario
-from tcirl_drake.report import (constraints_text, counts_text, extension_text, model_json,
-                                plain, table1_rows, table1_text)
+from tcirl_drake.report import (constraints_text, extension_text, plain, run_report_json,
+                                run_report_text)
 from tcirl_drake.scenario import ScenarioError, load_scenario
 from tcirl_drake.task.grid import AssemblyGrid, GridError
 from tcirl_drake.task.rules import RuleError
@@ -50,42 +50,16 @@ def _cmd_run(args) -> int:
           f"collaborate on {collab_grid}; output in {out}/")
     started = time.perf_counter()
     result = run_scenario(scenario, out, scripted=args.scripted, meshcat=not args.no_meshcat)
-    model, extended, record, log_paths, timing, files = (
-        result.model, result.extended, result.record, result.log_paths, result.timing, result.files)
     elapsed = time.perf_counter() - started
     print()
-    print(constraints_text(model))
-    print()
-    print(extension_text(extended))
-    print()
-    print(f"Collaboration on {collab_grid}: the person placed "
-          + ", ".join(collab_grid.label(k) for k in record.initial) + ", then the robot assisted:")
-    print(table1_text(collab_grid, record.steps, record.final_placed))
-    if record.stopped_reason:
-        print(f"Stopped: {record.stopped_reason}")
-    counts = record.counts()
-    print()
-    print("Table III counts: " + counts_text(counts))
-    for phase, t in timing.items():
-        print(f"Timing, {phase}: {t}")
-    print(f"Wall time in all: {elapsed:.1f} s")
-    for path in files:
-        print(f"Wrote {path}")
-    report = {"scenario": scenario.source, "mode": "scripted" if args.scripted else "simulated",
-              "model": model_json(model),
-              "collaboration": {"grid": str(collab_grid), "initial": list(record.initial),
-                                "table1": table1_rows(collab_grid, record.steps),
-                                "final": list(record.final_placed),
-                                "final_parts": record.final_parts,
-                                "stopped": record.stopped_reason,
-                                "counts": {k: list(v) for k, v in counts.items()}},
-              "demonstration_logs": [str(p) for p in log_paths],
-              "files": [str(p) for p in files],
-              "timing": timing, "wall_s": elapsed}
+    print(run_report_text(scenario.source, result, elapsed))
     if args.json:
+        report = run_report_json(scenario.source, "scripted" if args.scripted else "simulated",
+                                 result, elapsed)
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(plain(report), indent=2) + "\n")
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
         print(f"Report written to {args.json}")
+    record = result.record
     if _broke_off(record.stopped_reason):
         print(f"tcirl-drake: error: the run is incomplete: {record.stopped_reason}", file=sys.stderr)
         return SIMULATION_FAILED

@@ -29,6 +29,7 @@ class RunResult:
     log_paths: list[Path]
     timing: dict[str, Any]
     files: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)    # what the arms could not do, in words
 
 
 def run_scenario(scenario: Scenario, out: Path, scripted: bool = False,
@@ -100,9 +101,11 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
     say("Collaboration phase (simulated):")
     collaboration = PhaseTiming()
     record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
-    for object_id, arm, reason in workcell.controller.failures:
-        say(f"  could not deliver {object_id}: {reason}")
-    say("  " + arm_paths_text(workcell.controller))
+    notes = [f"could not deliver {object_id}: {reason}"
+             for object_id, arm, reason in workcell.controller.failures]
+    notes.append(arm_paths_text(workcell.controller))
+    for note in notes:
+        say("  " + note)
     files = [_timeline(workcell, out / "timeline.png", f"collaboration on {extended.grid}")]
     if meshcat is not None:
         replay = out / scenario.visualization.replay_file
@@ -112,7 +115,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
                      f"{t.real_time_factor:.2f}"
               for phase, t in (("teaching", teaching), ("collaboration", collaboration))}
     timing["learning"] = f"{learn_s * 1e3:.0f} ms"
-    return model, extended, record, paths, timing, files
+    return model, extended, record, paths, timing, files, notes
 
 
 def arm_paths_text(controller) -> str:

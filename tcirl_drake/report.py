@@ -116,6 +116,40 @@ def counts_text(counts: dict[str, tuple[int, int]]) -> str:
             + f"  accuracy {accuracy:.0f}%")
 
 
+def run_report_text(source: str, result, elapsed_s: float) -> str:
+    """The readable report of one run (``main_job.RunResult``): learned constraints,
+    extension, Table I, Table III counts, timing and the files written."""
+    record, grid = result.record, result.extended.grid
+    lines = [constraints_text(result.model), "", extension_text(result.extended), "",
+             f"Collaboration on {grid}: the person placed "
+             + ", ".join(grid.label(k) for k in record.initial) + ", then the robot assisted:",
+             table1_text(grid, record.steps, record.final_placed)]
+    if record.stopped_reason:
+        lines.append(f"Stopped: {record.stopped_reason}")
+    lines += ["", "Table III counts: " + counts_text(record.counts())]
+    lines += [f"Arms: {note}" for note in result.notes]
+    lines += [f"Timing, {phase}: {t}" for phase, t in result.timing.items()]
+    lines.append(f"Wall time in all: {elapsed_s:.1f} s")
+    lines += [f"Wrote {path}" for path in result.files]
+    return "\n".join(lines)
+
+
+def run_report_json(source: str, mode: str, result, elapsed_s: float) -> dict[str, Any]:
+    record, grid = result.record, result.extended.grid
+    return plain({
+        "scenario": source, "mode": mode, "model": model_json(result.model),
+        "collaboration": {"grid": str(grid), "initial": list(record.initial),
+                          "table1": table1_rows(grid, record.steps),
+                          "final": list(record.final_placed),
+                          "final_parts": record.final_parts,
+                          "stopped": record.stopped_reason,
+                          "counts": {k: list(v) for k, v in record.counts().items()}},
+        "arms": list(result.notes),
+        "demonstration_logs": [str(p) for p in result.log_paths],
+        "files": [str(p) for p in result.files],
+        "timing": result.timing, "wall_s": elapsed_s})
+
+
 def model_json(model: TaskModel) -> dict[str, Any]:
     c_obj, c_hand = model.c_obj, model.c_hand
     return {

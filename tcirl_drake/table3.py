@@ -5,11 +5,14 @@ evaluated on each collaboration size, with the paper's counts and an accuracy co
 
 Each scenario file of the folder is one row pair of the paper's table (its name ends in
 the hand preference, ``_L`` or ``_R``); its collaboration grid is replaced by each size.
+Each run writes its logs and its own report (``report.txt``, ``report.json``: Table I,
+what went wrong, what the arms could not do) into ``OUT/<scenario>_<size>/``.
 """
 
 from __future__ import annotations
 
 import copy
+import json
 import re
 import time
 from dataclasses import dataclass
@@ -17,6 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from tcirl_drake.main_job import run_scenario
+from tcirl_drake.report import run_report_json, run_report_text
 from tcirl_drake.scenario import ScenarioError, check_scenario, load_scenario
 from tcirl_drake.task.grid import AssemblyGrid
 
@@ -59,8 +63,10 @@ def run_suite(folder: Path, sizes: list[AssemblyGrid], scripted: bool, out_root:
             scenario.collaboration.grid.rows, scenario.collaboration.grid.cols = grid.rows, grid.cols
             check_scenario(scenario)      # the new size must fit the zone and the stock
             say(f"{path.name} on {grid}:")
-            result = run_scenario(scenario, out_root / f"{path.stem}_{grid}", scripted=scripted,
-                                  meshcat=False)
+            out, run_started = out_root / f"{path.stem}_{grid}", time.perf_counter()
+            result = run_scenario(scenario, out, scripted=scripted, meshcat=False)
+            _write_report(out, f"{path} on {grid}", "scripted" if scripted else "simulated",
+                          result, time.perf_counter() - run_started)
             counts[str(grid)] = suite_counts(result.record.counts(), result.record.stopped_reason,
                                              grid.n - scenario.collaboration.human_first_placements)
             stopped[str(grid)] = result.record.stopped_reason
@@ -69,6 +75,13 @@ def run_suite(folder: Path, sizes: list[AssemblyGrid], scripted: bool, out_root:
         rows.append(SuiteRow(path.name, process, hand, counts, stopped,
                              time.perf_counter() - started))
     return rows
+
+
+def _write_report(out: Path, source: str, mode: str, result, elapsed_s: float) -> None:
+    """Each run's own report beside its logs, so a lost pick can be looked into later."""
+    (out / "report.txt").write_text(run_report_text(source, result, elapsed_s) + "\n")
+    (out / "report.json").write_text(
+        json.dumps(run_report_json(source, mode, result, elapsed_s), indent=2) + "\n")
 
 
 def suite_counts(counts: dict[str, tuple[int, int]], stopped: str | None, steps: int

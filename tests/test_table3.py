@@ -1,6 +1,7 @@
 """The Table III suite: every process and hand preference, scripted (the simulated suite
 takes about 45 minutes on two cores and is measured, not tested; see the README)."""
 
+import json
 from pathlib import Path
 
 from tcirl_drake.table3 import run_suite, suite_counts, table3_text
@@ -17,6 +18,11 @@ def test_the_scripted_suite_gets_every_action_of_every_row_right(tmp_path):
         assert row.counts["2x5"] == {"prediction": (8, 8), "pick": (16, 16), "handover": (16, 16)}
         assert row.stopped["2x5"] is None
     assert "All 8 rows: 320/320 correct actions (100.0%)" in table3_text(rows, sizes)
+    report = json.loads((tmp_path / "process3_R_2x5" / "report.json").read_text())
+    assert report["collaboration"]["counts"] == {"prediction": [8, 8], "pick": [16, 16],
+                                                 "handover": [16, 16]}
+    assert len(report["collaboration"]["table1"]) == 8          # one row per prediction
+    assert "Table III counts: predictions 8/8" in (tmp_path / "process3_R_2x5" / "report.txt").read_text()
 
 
 def test_a_run_that_broke_off_counts_the_steps_it_never_reached_as_not_correct():
