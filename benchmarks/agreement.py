@@ -14,11 +14,16 @@ The planner solves a state exactly once few cells are free (its ``exact_table_si
 budget: at most 11 free on 4 x 3 and 4 x 4); ``--exact-table-size 0`` measures its
 rollout decisions alone, which is what decides the early steps of a large grid.
 
-``--tail-exact K`` values the end of a rollout exactly once K or fewer cells are left (the
-planner's ``tail_exact``, off by default: not yet measured over all styles).
+Each rollout's last few cells are valued exactly (the planner's ``tail_table_size``
+budget: at most 7 on 4 x 3 and 4 x 4); ``--tail-table-size 0`` cuts rollouts off after
+their horizon instead, as the planner did before.
+
+A disagreement where both choices have the same exact Q (to 1e-9) is a tie: both are
+optimal, and the two planners break it differently. Ties are counted as disagreements and
+shown in brackets.
 
     python benchmarks/agreement.py [--sizes 4x3,4x4] [--states task,all] [--exact-table-size N]
-                                   [--tail-exact K]
+                                   [--tail-table-size N]
 """
 
 from __future__ import annotations
@@ -33,11 +38,13 @@ from tcirl_drake.learning.features import GridGeometry, occupancy, step_rewards
 from tcirl_drake.learning.maxent_irl import maxent_irl
 from tcirl_drake.learning.mdp import ConstraintGuidedMDP
 from tcirl_drake.learning.planning import value_iteration
-from tcirl_drake.learning.receding_horizon import EXACT_TABLE_SIZE, RecedingHorizonPlanner
+from tcirl_drake.learning.receding_horizon import (EXACT_TABLE_SIZE, TAIL_TABLE_SIZE,
+                                                   RecedingHorizonPlanner)
 from tcirl_drake.task import AssemblyGrid
 from tcirl_drake.task.style import all_styles
 
 GAMMA = 0.9
+TIE = 1e-9
 
 
 def task_states(vf) -> dict[int, list[tuple[int, int]]]:
@@ -56,8 +63,9 @@ def all_states(mdp) -> dict[int, list[tuple[int, int]]]:
     return out
 
 
-def compare(grid, vf, planner, by_level, geometry) -> tuple[int, int, float, float]:
-    agree = total = 0
+def compare(grid, vf, planner, by_level, geometry) -> tuple[int, int, int, float, float]:
+    """(agreeing, total, ties among the disagreements, value lost, sum |V*|) over the states."""
+    agree = total = ties = 0
     loss = scale = 0.0
     for level, states in by_level.items():
         masks = np.array([s[0] for s in states], dtype=np.int64)
@@ -74,8 +82,10 @@ def compare(grid, vf, planner, by_level, geometry) -> tuple[int, int, float, flo
             def q(a):
                 return (step_rewards(geometry.tables, m, l, a, planner.weights)
                         + GAMMA * vf.value[m | (np.int64(1) << a.astype(np.int64)), a])
-            loss += float((q(exact[differ]) - q(approx[differ])).sum())
-    return agree, total, loss, scale
+            gap = q(exact[differ]) - q(approx[differ])
+            loss += float(gap.sum())
+            ties += int((gap <= TIE).sum())
+    return agree, total, ties, loss, scale
 
 
 def main() -> None:
@@ -83,25 +93,25 @@ def main() -> None:
     parser.add_argument("--sizes", default="4x3,4x4")
     parser.add_argument("--states", default="task,all")
     parser.add_argument("--exact-table-size", type=int, default=EXACT_TABLE_SIZE)
-    parser.add_argument("--tail-exact", type=int, default=0,
-                        help="value the rest of a rollout exactly once this few cells are left")
+    parser.add_argument("--tail-table-size", type=int, default=TAIL_TABLE_SIZE)
     args = parser.parse_args()
     demo = AssemblyGrid(2, 2)
     kinds = args.states.split(",")
     for size in args.sizes.split(","):
         grid = AssemblyGrid.parse(size)
         mdp, geometry = ConstraintGuidedMDP(grid), GridGeometry(grid)
-        totals = {k: [0, 0, 0.0, 0.0] for k in kinds}
+        totals = {k: [0, 0, 0, 0.0, 0.0] for k in kinds}
         print(f"\n{size}: agreement of the receding-horizon planner with exact value iteration"
-              f" (exact table size {args.exact_table_size})")
-        print(f"{'style':45s} " + " ".join(f"{k + ' states (loss)':>30s}" for k in kinds))
+              f" (exact table size {args.exact_table_size}, tail table size "
+              f"{args.tail_table_size})")
+        print(f"{'style':45s} " + " ".join(f"{k + ' states [ties] (loss)':>42s}" for k in kinds))
         t0 = time.perf_counter()
         for style in all_styles():
             weights = maxent_irl(demo, [style.placement_order(demo)] * 3).weights
             vf = value_iteration(mdp, weights, GAMMA, geometry)
             planner = RecedingHorizonPlanner(grid, weights, GAMMA,
                                              exact_table_size=args.exact_table_size,
-                                             tail_exact=args.tail_exact)
+                                             tail_table_size=args.tail_table_size)
             cells = []
             for kind in kinds:
                 states = task_states(vf) if kind == "task" else all_states(mdp)
@@ -113,8 +123,9 @@ def main() -> None:
               + f"   ({time.perf_counter() - t0:.0f} s)")
 
 
-def _cell(agree: int, total: int, loss: float, scale: float) -> str:
-    return f"{agree:>8d}/{total:<7d} {100 * agree / total:5.1f}% ({100 * loss / scale:5.2f}%)"
+def _cell(agree: int, total: int, ties: int, loss: float, scale: float) -> str:
+    return (f"{agree:>8d}/{total:<7d} {100 * agree / total:5.1f}% [{ties:>4d} ties] "
+            f"({100 * loss / scale:5.2f}%)")
 
 
 if __name__ == "__main__":

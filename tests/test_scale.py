@@ -6,7 +6,8 @@ import pytest
 
 from tcirl_drake.learning.dense_baseline import (build_dense_mdp, dense_maxent_irl,
                                                  dense_value_iteration)
-from tcirl_drake.learning.features import GridGeometry, MaskTables, StepBatch, occupancy, rewards
+from tcirl_drake.learning.features import (GridGeometry, MaskTables, StepBatch, occupancy, rewards,
+                                          step_rewards)
 from tcirl_drake.learning.maxent_irl import maxent_irl
 from tcirl_drake.learning.mdp import ConstraintGuidedMDP, MdpTooLarge
 from tcirl_drake.learning.model import LearningSettings, extend_task_model, learn_task_model
@@ -75,8 +76,9 @@ def test_rollout_decisions_agree_with_exact_planning_on_the_states_of_the_task()
             at = np.bitwise_count(masks) == level
             same += int((planner.choose_many(occupancy(grid, masks[at]), last[at])
                          == exact.policy[masks[at], last[at]]).sum())
-        # benchmarks/agreement.py: 95.2 % to 99.2 % per style, 97.4 % over all 16
-        assert same >= 0.95 * len(states), (str(style), same, len(states))
+        # benchmarks/agreement.py --exact-table-size 0: 98.6 % to 100 % per style, 99.5 %
+        # over all 16 (95.2 % to 99.2 % when rollouts were cut off without an exact tail)
+        assert same >= 0.98 * len(states), (str(style), same, len(states))
 
 
 @pytest.mark.parametrize("style", all_styles()[1::8], ids=str)
@@ -92,6 +94,27 @@ def test_with_few_cells_free_the_planner_chooses_exactly_what_value_iteration_ch
         m, last = np.nonzero(occupied)                   # every state: each filled cell as last
         np.testing.assert_array_equal(planner.choose_many(occupied[m], last),
                                       exact.policy[masks[m], last])
+
+
+def test_a_rollout_that_reaches_its_exact_tail_is_valued_like_value_iteration():
+    grid = AssemblyGrid(3, 4)
+    weights = _weights(all_styles()[5])
+    exact = value_iteration(ConstraintGuidedMDP(grid), weights, 0.9)
+    placed = [0, 1, 5]                       # 9 free: after any candidate, 8 are left
+    planner = RecedingHorizonPlanner(grid, weights, 0.9, exact_table_size=0,
+                                     tail_table_size=grid.n << 8)
+    assert planner.tail_free_cells == 8      # so every rollout is its exact tail
+    mask, last = ConstraintGuidedMDP(grid).state_of(placed)
+    free = np.array([a for a in range(grid.n) if a not in placed])
+    q_star = (step_rewards(GridGeometry(grid).tables, np.full(len(free), mask),
+                           np.full(len(free), last), free, weights)
+              + 0.9 * exact.value[mask | (1 << free), free])
+    q = planner.q_values(placed)
+    np.testing.assert_allclose([q[int(a)] for a in free], q_star, rtol=1e-12)
+    # With no tail the rollouts guess greedily, and the estimates differ.
+    cut = RecedingHorizonPlanner(grid, weights, 0.9, exact_table_size=0, tail_table_size=0)
+    assert cut.tail_free_cells == 0
+    assert not np.allclose([cut.q_values(placed)[int(a)] for a in free], q_star)
 
 
 def test_rewards_of_the_planner_equal_the_exact_reward_map():

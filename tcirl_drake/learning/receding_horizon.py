@@ -7,7 +7,11 @@ alone, on the same learned reward R = W^T f (eq. 17):
     Q(s, a) = R(s, a) + sum_{t=1..H} gamma^t R(s_t, greedy(s_t)),   s_1 = s after a,
 
 a one-step look-ahead over every free location followed by a rollout of the greedy policy
-(the best immediate reward) for H steps, or to the end of the task. The ``refine`` best
+(the best immediate reward) for H steps, or until few cells are left: the rest of a rollout
+that gets there is valued exactly (eq. 22 over the subsets of its last free cells), not
+cut off or guessed greedily. "Few" is a second, smaller budget, 2^k x n <=
+``TAIL_TABLE_SIZE`` per rollout: k <= 7 on 4 x 4 and 4 x 3, 5 on 6 x 6, 4 on 10 x 10, where
+it acts only in the decisions near the end of the task. The ``refine`` best
 candidates are then looked at one step deeper: Q(s, a) = R(s, a) + gamma max_a' Q(s_1, a')
 with the same rollouts below, which settles most choices that a greedy tail gets wrong.
 Rollout with a base policy is never worse than that policy and, because the reward of a
@@ -41,6 +45,7 @@ from tcirl_drake.task.grid import AssemblyGrid
 DEFAULT_HORIZON = 8
 DEFAULT_REFINE = 2
 EXACT_TABLE_SIZE = 1 << 15    # solve exactly when 2^k occupancies x n locations fit this
+TAIL_TABLE_SIZE = 1 << 11     # the same budget for the exact tail of each rollout
 TIE_TOLERANCE = 1e-9
 ROLLOUTS_PER_PASS = 1 << 15   # bounds the [rollouts, n] arrays of one vectorised pass
 
@@ -53,9 +58,10 @@ class RecedingHorizonPlanner:
     horizon: int = DEFAULT_HORIZON
     refine: int = DEFAULT_REFINE
     exact_table_size: int = EXACT_TABLE_SIZE
-    tail_exact: int = 0           # value a rollout's last tail_exact cells exactly (0: off)
+    tail_table_size: int = TAIL_TABLE_SIZE
     _lookup: np.ndarray = field(init=False, repr=False)
     exact_free_cells: int = field(init=False)
+    tail_free_cells: int = field(init=False)
 
     def __post_init__(self):
         if not 0.0 <= self.gamma < 1.0:
@@ -63,12 +69,18 @@ class RecedingHorizonPlanner:
         if self.horizon < 0:
             raise ValueError(f"the rollout horizon must be at least 0, not {self.horizon}")
         self._lookup = reward_lookup(self.weights)
-        self.exact_free_cells = max(0, int(np.log2(max(1, self.exact_table_size // self.grid.n))))
+        self.exact_free_cells = self._cells_within(self.exact_table_size)
+        self.tail_free_cells = self._cells_within(self.tail_table_size)
+
+    def _cells_within(self, table_size: int) -> int:
+        """The most free cells k whose 2^k occupancies x n locations fit ``table_size``."""
+        return max(0, int(np.log2(max(1, table_size // self.grid.n))))
 
     @property
     def description(self) -> str:
-        return (f"receding-horizon (look-ahead with {self.horizon}-step greedy rollouts, "
-                f"best {self.refine} refined one step deeper; exact once at most "
+        return (f"receding-horizon (look-ahead with greedy rollouts of up to {self.horizon} "
+                f"steps, valued exactly from where at most {self.tail_free_cells} locations "
+                f"are left, best {self.refine} refined one step deeper; exact once at most "
                 f"{self.exact_free_cells} locations are free)")
 
     def choose_after(self, placed: Sequence[int]) -> int:
@@ -182,12 +194,15 @@ class RecedingHorizonPlanner:
         return immediate + self.gamma * future.reshape(batch, n_free), immediate, free
 
     def _greedy_return(self, occupied: np.ndarray, last: np.ndarray) -> np.ndarray:
-        """sum_{t<H} gamma^t R(s_t, greedy) from each state; ``occupied`` is advanced in place."""
+        """sum_{t<H} gamma^t R(s_t, greedy) from each state, and the exact value V(s_H) once
+        at most ``tail_free_cells`` are left; ``occupied`` is advanced in place."""
         total = np.zeros(len(occupied))
         n_free = self.grid.n - int(occupied[0].sum())
         rows = np.arange(len(occupied))
         discount = 1.0
         for _ in range(min(self.horizon, n_free)):
+            if n_free <= self.tail_free_cells:
+                break
             free = np.nonzero(~occupied)[1].reshape(len(occupied), n_free)
             reward = self._rewards(occupied, last, free)
             best = np.argmax(reward, axis=1)
@@ -196,8 +211,7 @@ class RecedingHorizonPlanner:
             last = free[rows, best]
             occupied[rows, last] = True
             n_free -= 1
-        if 0 < n_free <= self.tail_exact:
-            # the rest of the task is small enough to value exactly, not cut off
+        if 0 < n_free <= self.tail_free_cells:
             _, q = self._exact_q(occupied, last, n_free)
             total += discount * q.max(axis=1)
         return total
