@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from pydrake.math import RigidTransform
+
 from tcirl_drake.learning.assistance import Assistance, Delivery
 from tcirl_drake.scenario import load_scenario
 from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station, grasp_offset
@@ -136,3 +138,33 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
                                    {"fastener_hex_2": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
             q = p
     assert aborted.returning and aborted.index == 0
+
+
+def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(station, planner,
+                                                                              at_ready):
+    scene = SceneIndex.of(station.plant, station.stock)
+    checker = SweptClearance(YUMI_POSE, scene, {o: grasp_offset("robot_left", info)
+                                                for o, info in scene.objects.items()})
+    poses = list(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    # a neighbour knocked onto the target: every way down to it goes through the neighbour
+    x, y, _ = _slot(station, "fastener_hex_2")
+    neighbour = scene.object_bodies["fastener_hex_3"]
+    seen = poses[neighbour]
+    poses[neighbour] = RigidTransform([x, y, 0.07])
+    checker.observe(poses)
+    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
+                                   clearance=checker)
+    kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
+    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", (x, y, 0.0))
+    assert controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0) == []
+    object_id, arm, reason = controller.failures[0]
+    assert (object_id, arm) == ("fastener_hex_2", "left")
+    assert "the left arm would pass" in reason and "mm into fastener_hex_3" in reason
+    assert "the right arm" in reason
+    assert controller.plans == [] and controller.tight == []
+    # put back where it was, the same delivery is planned and keeps clear
+    poses[neighbour] = seen
+    checker.observe(poses)
+    assert controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    assert [(o, a) for _, o, a, _ in controller.plans] == [("fastener_hex_2", "left")] * 2

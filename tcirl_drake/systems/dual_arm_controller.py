@@ -23,7 +23,8 @@ segment, ``tight`` each one that could not be cleared.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -48,6 +49,7 @@ FINGERS_OPEN, FINGERS_HOLD = 0.025, 0.021
 # the person's grip is established before it opens (a real robot would feel the pull).
 LET_GO_DELAY = 0.4
 MIN_CLEARANCE = 0.005            # an arm's closest approach to an object it is not after (m)
+MAX_PUSH = 0.002                 # an uncleared move may graze an object this deep, no deeper (m)
 MAX_SPLITS = 4                   # a segment is split into at most 2^MAX_SPLITS pieces
 RAISES = (0.06, 0.12)            # how far the middle of a split segment may be lifted (m)
 BRANCH_JUMP = 0.5                # rad: a joint change this large between 3 cm apart poses is
@@ -106,6 +108,27 @@ class ControllerState(Immutable):
     held: tuple[str | None, str | None] = (None, None)
     fingers: tuple[float, float] = (FINGERS_OPEN, FINGERS_OPEN)
     q: np.ndarray | None = None                    # current target (planner order)
+
+
+@dataclass
+class ClearedPlan:
+    """Steps after the swept check, the configuration they end in, the moves it re-routed
+    and those it could not clear (see ``DualArmController.detours`` for the records)."""
+    steps: list[Step]
+    q: np.ndarray
+    detours: list[tuple] = field(default_factory=list)
+    tight: list[tuple] = field(default_factory=list)
+
+    @property
+    def worst(self) -> float:
+        """The closest an uncleared move comes to an object (m; inf when all keep clear).
+        The other arm does not count: the arms pass each other at different heights."""
+        return min((r[4] for r in self.tight if not r[3].endswith(" arm")), default=math.inf)
+
+    @property
+    def nearest(self) -> str:
+        return min((r for r in self.tight if not r[3].endswith(" arm")), key=lambda r: r[4],
+                   default=(0, "", "", "nothing", 0))[3]
 
 
 class DualArmController(LeafSystem):
@@ -183,39 +206,60 @@ class DualArmController(LeafSystem):
         steps, q = [], q_start.copy()
         elsewhere = {o for o in person_holds if o}    # objects not where they were seen
         for delivery in (assistance.part, assistance.tool):
-            plan = self._plan_delivery(delivery, q, delivery.position, t)
-            if plan:
-                plan, q = self._cleared(plan, q, frozenset(elsewhere), delivery.object_id, t)
-                steps += plan
+            plan, q = self._plan_delivery(delivery, q, frozenset(elsewhere), t)
+            steps += plan
             elsewhere.add(delivery.object_id)
         return steps
 
-    def _plan_delivery(self, delivery: Delivery, q: np.ndarray, position, t: float) -> list[Step]:
-        """IK for every pose of one delivery before anything moves; the other arm is tried
-        when the chosen one cannot reach. When neither can with the other arm where it is,
-        each is tried again with the other arm first tucked back into its home pose: an
-        arm at its ready point can block the outer stack column beside it (seen in the
-        Table III runs: the left arm could not get above (0.01, 0.165) m past the right)."""
-        reasons = []
+    def _candidates(self, delivery: Delivery, q: np.ndarray):
+        """(arm, steps before its poses, the configuration they start from), in the order
+        tried: the chosen arm, the other arm, then each with the other arm first tucked
+        back into its home pose (an arm at its ready point can block the outer stack
+        column beside it: seen in the Table III runs, the left arm could not get above
+        (0.01, 0.165) m past the right)."""
         arms = (delivery.arm, other_arm(delivery.arm))
         for arm in arms:
-            try:
-                return self._poses_for(arm, delivery, q, position, t)
-            except UnreachableTarget as e:
-                reasons.append(str(e))
+            yield arm, [], q
         for arm in arms:
-            other = other_arm(arm)
-            tucked = self._planner.with_arm_at_sync(q, other)
-            if np.allclose(tucked, q):
-                continue
-            try:
-                return [Step("move", other, tucked)] + self._poses_for(arm, delivery, tucked, position, t)
-            except UnreachableTarget as e:
-                reasons.append(f"{e} (with the {other} arm tucked back)")
-        self.failures.append((delivery.object_id, delivery.arm, "; ".join(reasons)))
-        return []
+            tucked = self._planner.with_arm_at_sync(q, other_arm(arm))
+            if not np.allclose(tucked, q):
+                yield arm, [Step("move", other_arm(arm), tucked)], tucked
 
-    def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position, t: float) -> list[Step]:
+    def _plan_delivery(self, delivery: Delivery, q: np.ndarray, elsewhere: frozenset[str],
+                       t: float) -> tuple[list[Step], np.ndarray]:
+        """The steps of one delivery, planned before anything moves, and the configuration
+        they end in. IK for every pose, then the swept check (``_cleared``) of every move.
+        The first candidate (``_candidates``) whose moves all keep clear of the objects is
+        taken. When none does, the one that comes least close is, unless it would still
+        push into an object by more than MAX_PUSH: then the delivery is skipped and
+        reported in ``failures``, for an arm that sweeps through the stack knocks objects
+        off it, and one that wedges can make the plant state non-finite (two Table III
+        runs ended so). Nothing is planned when no arm reaches."""
+        reasons, best = [], None
+        for arm, before, start in self._candidates(delivery, q):
+            tucked = f" (with the {other_arm(arm)} arm tucked back)" if before else ""
+            try:
+                poses = before + self._poses_for(arm, delivery, start, delivery.position)
+            except UnreachableTarget as e:
+                reasons.append(f"{e}{tucked}")
+                continue
+            plan = self._cleared(poses, q, elsewhere, delivery.object_id, t)
+            if best is None or plan.worst > best[0].worst:
+                best = (plan, arm)
+            if plan.worst >= MIN_CLEARANCE:
+                break
+            reasons.append(f"the {arm} arm{tucked} would pass {-1e3 * plan.worst:.0f} mm into "
+                           f"{plan.nearest}")
+        if best is None or best[0].worst < -MAX_PUSH:
+            self.failures.append((delivery.object_id, delivery.arm, "; ".join(reasons)))
+            return [], q
+        plan, arm = best
+        self.plans.append((t, delivery.object_id, arm, delivery.hand))
+        self.detours += plan.detours
+        self.tight += plan.tight
+        return plan.steps, plan.q
+
+    def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position) -> list[Step]:
         x, y, _ = position
         h = self._grasp_heights[delivery.object_id]
         solve = self._planner.solve
@@ -251,7 +295,6 @@ class DualArmController(LeafSystem):
         handover = solve(arm, top_down((hx, hy, hz)), down[0] if over is None else over,
                          f"the handover pose for {what}").q
         ready = waypoint(ready_point(arm), handover)
-        self.plans.append((t, what, arm, delivery.hand))
         back = (down[0], at)
         keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
         path_down = [Step("move", arm, p, back=back) for p in keep([high] + down + [at])]
@@ -268,16 +311,16 @@ class DualArmController(LeafSystem):
     # ---------------------------------------------------------------- swept clearance
 
     def _cleared(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str], target: str,
-                 t: float) -> tuple[list[Step], np.ndarray]:
+                 t: float) -> "ClearedPlan":
         """``steps`` (from q, delivering ``target``) with each move that passes closer
         than MIN_CLEARANCE to an object not ``elsewhere`` split into pieces that do not
         (the target itself: closer than touching, before it is grasped); when it is the
-        other arm that is in the way, that arm is first tucked back into its home pose.
-        Returns the steps and the configuration they end in."""
+        other arm that is in the way, that arm is first tucked back into its home pose."""
         if self._clearance is None:
-            return steps, steps[-1].q if steps else q
+            return ClearedPlan(steps, steps[-1].q if steps else q)
         out, tucked = [], None       # tucked: (arm, its joint indices, their home values)
         taken = {}                   # the waypoints of each move so far, by its two ends
+        detours, tight = [], []
         q = q.copy()
         away = set(elsewhere)        # not where the checker last saw them
         for step in steps:
@@ -317,12 +360,12 @@ class DualArmController(LeafSystem):
                           round(first.distance, 4),
                           tuple(np.round(self._planner.tcp_pose(q, step.arm).translation(), 3)),
                           tuple(np.round(self._planner.tcp_pose(goal, step.arm).translation(), 3)))
-                (self.tight if split is None else self.detours).append(record)
+                (tight if split is None else detours).append(record)
                 pieces = split or pieces
             taken[self._key(q, goal, step.arm)] = pieces
             out.append(replace(step, q=goal, via=tuple(pieces[:-1])))
             q = goal
-        return out, q
+        return ClearedPlan(out, q, detours, tight)
 
     def _key(self, q0, q1, arm) -> tuple[bytes, bytes]:
         k = self._planner.arm_indices(arm)
@@ -437,8 +480,10 @@ class DualArmController(LeafSystem):
                 except UnreachableTarget:
                     pass
         steps.append(Step("move", arm, home))
-        steps, _ = self._cleared(steps, s.q, frozenset(o for o in person_holds if o), held or "", t)
-        return replace(s, steps=tuple(steps), index=0, motion=None, since=None, returning=True)
+        plan = self._cleared(steps, s.q, frozenset(o for o in person_holds if o), held or "", t)
+        self.detours += plan.detours
+        self.tight += plan.tight
+        return replace(s, steps=tuple(plan.steps), index=0, motion=None, since=None, returning=True)
 
     def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
         while s.index < len(s.steps):
