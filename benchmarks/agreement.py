@@ -23,7 +23,11 @@ optimal, and the two planners break it differently. Ties are counted as disagree
 shown in brackets.
 
     python benchmarks/agreement.py [--sizes 4x3,4x4] [--states task,all] [--exact-table-size N]
-                                   [--tail-table-size N]
+                                   [--tail-table-size N] [--every N] [--rollout-levels]
+
+``--every N`` samples all states (every N-th of each level); ``--rollout-levels`` leaves out
+the levels the planner solves exactly (on 4 x 4: 5 or more cells filled), where it is
+identical to value iteration by construction (tests/test_scale.py).
 """
 
 from __future__ import annotations
@@ -54,12 +58,16 @@ def task_states(vf) -> dict[int, list[tuple[int, int]]]:
     return by_level
 
 
-def all_states(mdp) -> dict[int, list[tuple[int, int]]]:
+def all_states(mdp, every: int = 1, rollouts_of=None) -> dict[int, list[tuple[int, int]]]:
+    """Every ``every``-th state of each level; with ``rollouts_of`` (a planner) only the
+    levels where it rolls out (more free cells than it solves exactly)."""
     out = {}
     for k in range(1, mdp.n):
+        if rollouts_of is not None and mdp.n - k <= rollouts_of.exact_free_cells:
+            continue
         masks = mdp.masks_with(k)
         m, l = np.nonzero(occupancy(mdp.grid, masks))
-        out[k] = list(zip(masks[m].tolist(), l.tolist()))
+        out[k] = list(zip(masks[m].tolist(), l.tolist()))[::every]
     return out
 
 
@@ -94,6 +102,11 @@ def main() -> None:
     parser.add_argument("--states", default="task,all")
     parser.add_argument("--exact-table-size", type=int, default=EXACT_TABLE_SIZE)
     parser.add_argument("--tail-table-size", type=int, default=TAIL_TABLE_SIZE)
+    parser.add_argument("--every", type=int, default=1,
+                        help="all states: only every N-th state of each level (a sample)")
+    parser.add_argument("--rollout-levels", action="store_true",
+                        help="all states: only where the planner rolls out (it is exact, "
+                             "bit for bit, where few cells are free)")
     args = parser.parse_args()
     demo = AssemblyGrid(2, 2)
     kinds = args.states.split(",")
@@ -114,7 +127,8 @@ def main() -> None:
                                              tail_table_size=args.tail_table_size)
             cells = []
             for kind in kinds:
-                states = task_states(vf) if kind == "task" else all_states(mdp)
+                states = task_states(vf) if kind == "task" else all_states(
+                    mdp, args.every, planner if args.rollout_levels else None)
                 result = compare(grid, vf, planner, states, geometry)
                 totals[kind] = [x + y for x, y in zip(totals[kind], result)]
                 cells.append(_cell(*result))

@@ -122,7 +122,8 @@ class ClearedPlan:
     @property
     def worst(self) -> float:
         """The closest an uncleared move comes to an object (m; inf when all keep clear).
-        The other arm does not count: the arms pass each other at different heights."""
+        The other arm does not count here (``_cleared`` tucks it away when it can); what
+        this guards against is knocking objects off the stack."""
         return min((r[4] for r in self.tight if not r[3].endswith(" arm")), default=math.inf)
 
     @property
