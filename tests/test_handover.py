@@ -122,3 +122,21 @@ def test_an_object_knocked_off_the_stack_no_longer_counts_as_stock_and_is_named(
     assert [o for o, _ in strays] == ["fastener_square_3"]
     np.testing.assert_allclose(strays[0][1], [0.05, 0.40, 0.01])
     assert policy.strays(poses, TaskState(), {"fastener_square_3"}) == []
+
+
+def test_an_object_lifted_straight_up_from_its_slot_is_not_stock(scenario, tmp_path):
+    # seen in a Table III run: the person lifted fastener_square_4 16 cm above its slot,
+    # the tracker named another object in that hand, and the robot set off to fetch it
+    from pydrake.math import RigidTransform
+    from tcirl_drake.main_job import run_scenario
+    extended = run_scenario(scenario, tmp_path, scripted=True).extended
+    workcell = build_workcell(scenario, GRID, scenario.collaboration_human, model=extended)
+    plant, policy = workcell.station.plant, workcell.policy
+    context = plant.GetMyMutableContextFromRoot(workcell.simulator.get_mutable_context())
+    body = plant.GetBodyByName("fastener_square", plant.GetModelInstanceByName("fastener_square_4"))
+    resting = plant.GetFreeBodyPose(context, body).translation()
+    assert "fastener_square_4" in {item.id for item in policy.stock(
+        policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context)))}
+    plant.SetFreeBodyPose(context, body, RigidTransform(resting + [0.0, 0.0, 0.15]))
+    poses = policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context))
+    assert "fastener_square_4" not in {item.id for item in policy.stock(poses)}

@@ -168,3 +168,15 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
     checker.observe(poses)
     assert controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
     assert [(o, a) for _, o, a, _ in controller.plans] == [("fastener_hex_2", "left")] * 2
+
+
+def test_objects_seen_off_the_desk_are_reported_as_held(station):
+    scene = SceneIndex.of(station.plant, station.stock)
+    checker = SweptClearance(YUMI_POSE, scene, {o: grasp_offset("robot_left", info)
+                                                for o, info in scene.objects.items()})
+    poses = list(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    assert checker.observe(poses) == frozenset()             # everything rests on the desk
+    x, y, _ = _slot(station, "fastener_square_4")
+    poses[scene.object_bodies["fastener_square_4"]] = RigidTransform([x, y, 0.157])
+    assert checker.observe(poses) == {"fastener_square_4"}   # in a hand the tracker missed

@@ -118,18 +118,23 @@ class ClearedPlan:
     q: np.ndarray
     detours: list[tuple] = field(default_factory=list)
     tight: list[tuple] = field(default_factory=list)
+    target: str = ""
+
+    def _pushes(self) -> list[tuple]:
+        """Uncleared moves near an object other than the target. What this guards against
+        is knocking objects off the stack: the target is about to be grasped (a push on
+        it ends in the gripper), and the other arm is tucked away by ``_cleared`` when
+        it can be."""
+        return [r for r in self.tight if r[3] != self.target and not r[3].endswith(" arm")]
 
     @property
     def worst(self) -> float:
-        """The closest an uncleared move comes to an object (m; inf when all keep clear).
-        The other arm does not count here (``_cleared`` tucks it away when it can); what
-        this guards against is knocking objects off the stack."""
-        return min((r[4] for r in self.tight if not r[3].endswith(" arm")), default=math.inf)
+        """The closest such a move comes to an object (m; inf when all keep clear)."""
+        return min((r[4] for r in self._pushes()), default=math.inf)
 
     @property
     def nearest(self) -> str:
-        return min((r for r in self.tight if not r[3].endswith(" arm")), key=lambda r: r[4],
-                   default=(0, "", "", "nothing", 0))[3]
+        return min(self._pushes(), key=lambda r: r[4], default=(0, "", "", "nothing", 0))[3]
 
 
 class DualArmController(LeafSystem):
@@ -366,7 +371,7 @@ class DualArmController(LeafSystem):
             taken[self._key(q, goal, step.arm)] = pieces
             out.append(replace(step, q=goal, via=tuple(pieces[:-1])))
             q = goal
-        return ClearedPlan(out, q, detours, tight)
+        return ClearedPlan(out, q, detours, tight, target)
 
     def _key(self, q0, q1, arm) -> tuple[bytes, bytes]:
         k = self._planner.arm_indices(arm)
@@ -420,10 +425,13 @@ class DualArmController(LeafSystem):
 
     def _observe(self, context) -> tuple:
         """Before planning: the swept check sees the objects where they are now; returns
-        what the person holds (those are not where they were seen)."""
+        the objects that will not be where they were seen: what the tracker says the
+        person holds, and anything seen off the desk (held by a hand the tracker missed
+        or misread: a fastener the person lifts is not an obstacle at the handover)."""
+        holds = tuple(self._human.Eval(context))
         if self._clearance is not None:
-            self._clearance.observe(self._poses.Eval(context))
-        return self._human.Eval(context)
+            holds += tuple(self._clearance.observe(self._poses.Eval(context)))
+        return holds
 
     def _update(self, context, state):
         t = context.get_time()

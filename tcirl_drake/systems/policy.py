@@ -26,7 +26,9 @@ from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.task.stock import Stock, StockItem
 
-ON_SLOT_M = 0.015   # an object this close to its stack slot is still in stock
+ON_SLOT_M = 0.015   # an object this close to its stack slot (and on the desk) is in stock
+ON_DESK_M = 0.04    # its centre at most this high: resting it is 11-16 mm up, and one a
+                    # hand has lifted straight up from its slot is no longer in stock
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,8 @@ class TcirlPolicy(LeafSystem):
 
     def _on_slot(self, object_id: str, poses) -> bool:
         p = poses[self._scene.object_bodies[object_id]].translation()
-        return np.linalg.norm(p[:2] - np.array(self._scene.slots[object_id])[:2]) < ON_SLOT_M
+        slot = np.array(self._scene.slots[object_id])
+        return np.linalg.norm(p[:2] - slot[:2]) < ON_SLOT_M and p[2] - slot[2] < ON_DESK_M
 
     def stock(self, poses) -> Stock:
         return Stock([StockItem(self._scene.objects[o], tuple(self._scene.slots[o]))

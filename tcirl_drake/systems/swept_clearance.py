@@ -29,6 +29,8 @@ from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.yumi import ARM_SIDE
 
 SAMPLE_STEP = 0.02   # rad: the largest joint change between two samples of a segment
+LIFTED_M = 0.06      # an object's centre this high is in a hand: on the desk it is 11-16 mm,
+                     # a fastener on its part in the grid about 37 mm
 
 
 @dataclass(frozen=True)
@@ -102,11 +104,17 @@ class SweptClearance:
             declaration.ExcludeWithin(bodies([b for b in yumi if _arm_of(b.name()) in (arm, None)]))
         self.scene_graph.collision_filter_manager().Apply(declaration)
 
-    def observe(self, body_poses) -> None:
-        """Copy the objects' poses from the station's ``body_poses`` output."""
+    def observe(self, body_poses) -> frozenset[str]:
+        """Copy the objects' poses from the station's ``body_poses`` output. Returns the
+        objects seen off the desk (centre above LIFTED_M): something holds them, and
+        they will not be where they were seen when the arm gets there."""
+        lifted = set()
         for o, body in self._object_body.items():
-            self.plant.SetFreeBodyPose(self._plant_context, body,
-                                       body_poses[self._station_bodies[o]])
+            X = body_poses[self._station_bodies[o]]
+            self.plant.SetFreeBodyPose(self._plant_context, body, X)
+            if X.translation()[2] > LIFTED_M:
+                lifted.add(o)
+        return frozenset(lifted)
 
     def along(self, q0: np.ndarray, q1: np.ndarray, arm: str, held: str | None = None,
               ignore: frozenset[str] = frozenset(), allowance: dict[str, float] | None = None
