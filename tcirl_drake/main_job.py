@@ -103,9 +103,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
     record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
     notes = [f"could not deliver {object_id}: {reason}"
              for object_id, arm, reason in workcell.controller.failures]
-    notes.append(arm_paths_text(workcell.controller))
-    for note in notes:
-        say("  " + note)
+    notes.append(arm_paths_text(workcell.controller))      # printed with the report
     files = [_timeline(workcell, out / "timeline.png", f"collaboration on {extended.grid}")]
     if meshcat is not None:
         replay = out / scenario.visualization.replay_file
