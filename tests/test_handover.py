@@ -125,8 +125,8 @@ def test_an_object_knocked_off_the_stack_no_longer_counts_as_stock_and_is_named(
 
 
 def test_an_object_lifted_straight_up_from_its_slot_is_not_stock(scenario, tmp_path):
-    # seen in a Table III run: the person lifted fastener_square_4 16 cm above its slot,
-    # the tracker named another object in that hand, and the robot set off to fetch it
+    # seen in a Table III run: fastener_square_4 16 cm above its slot, just under the left
+    # gripper (which the controller believed empty), and the robot set off to fetch it
     from pydrake.math import RigidTransform
     from tcirl_drake.main_job import run_scenario
     extended = run_scenario(scenario, tmp_path, scripted=True).extended

@@ -317,7 +317,7 @@ class DualArmController(LeafSystem):
     # ---------------------------------------------------------------- swept clearance
 
     def _cleared(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str], target: str,
-                 t: float) -> "ClearedPlan":
+                 t: float) -> ClearedPlan:
         """``steps`` (from q, delivering ``target``) with each move that passes closer
         than MIN_CLEARANCE to an object not ``elsewhere`` split into pieces that do not
         (the target itself: closer than touching, before it is grasped); when it is the
@@ -426,8 +426,9 @@ class DualArmController(LeafSystem):
     def _observe(self, context) -> tuple:
         """Before planning: the swept check sees the objects where they are now; returns
         the objects that will not be where they were seen: what the tracker says the
-        person holds, and anything seen off the desk (held by a hand the tracker missed
-        or misread: a fastener the person lifts is not an obstacle at the handover)."""
+        person holds, and anything seen off the desk (something holds it that the
+        tracker does not report; in a Table III run a fastener 16 cm up under a gripper
+        believed empty)."""
         holds = tuple(self._human.Eval(context))
         if self._clearance is not None:
             holds += tuple(self._clearance.observe(self._poses.Eval(context)))

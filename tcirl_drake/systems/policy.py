@@ -27,8 +27,8 @@ from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.task.stock import Stock, StockItem
 
 ON_SLOT_M = 0.015   # an object this close to its stack slot (and on the desk) is in stock
-ON_DESK_M = 0.04    # its centre at most this high: resting it is 11-16 mm up, and one a
-                    # hand has lifted straight up from its slot is no longer in stock
+ON_DESK_M = 0.04    # its centre at most this high: resting it is 11-16 mm up, and one
+                    # lifted straight up from its slot is no longer in stock
 
 
 @dataclass(frozen=True)

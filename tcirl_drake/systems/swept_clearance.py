@@ -29,7 +29,7 @@ from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.yumi import ARM_SIDE
 
 SAMPLE_STEP = 0.02   # rad: the largest joint change between two samples of a segment
-LIFTED_M = 0.06      # an object's centre this high is in a hand: on the desk it is 11-16 mm,
+LIFTED_M = 0.06      # an object's centre this high is held by something: on the desk 11-16 mm,
                      # a fastener on its part in the grid about 37 mm
 
 
