@@ -106,17 +106,30 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     assert np.linalg.norm(where[:2] - slot[:2]) < 0.01      # back on its stack slot
 
 
-def test_an_object_knocked_off_the_stack_no_longer_counts_as_stock_and_is_named(scenario, tmp_path):
-    from pydrake.math import RigidTransform
+def _policy_beside_a_plant(scenario, tmp_path):
+    """The workcell's policy, a mutable plant context to move objects in, and a function
+    that evaluates the policy's body_poses input (what it sees)."""
     from tcirl_drake.main_job import run_scenario
-    from tcirl_drake.systems.assembly_state import TaskState
     extended = run_scenario(scenario, tmp_path, scripted=True).extended
     workcell = build_workcell(scenario, GRID, scenario.collaboration_human, model=extended)
     plant, policy = workcell.station.plant, workcell.policy
     context = plant.GetMyMutableContextFromRoot(workcell.simulator.get_mutable_context())
-    body = plant.GetBodyByName("fastener_square", plant.GetModelInstanceByName("fastener_square_3"))
-    plant.SetFreeBodyPose(context, body, RigidTransform([0.05, 0.40, 0.01]))
-    poses = policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context))
+
+    def body(object_id):
+        kind = object_id.rsplit("_", 1)[0]
+        return plant.GetBodyByName(kind, plant.GetModelInstanceByName(object_id))
+
+    def seen():
+        return policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context))
+    return policy, plant, context, body, seen
+
+
+def test_an_object_knocked_off_the_stack_no_longer_counts_as_stock_and_is_named(scenario, tmp_path):
+    from pydrake.math import RigidTransform
+    from tcirl_drake.systems.assembly_state import TaskState
+    policy, plant, context, body, seen = _policy_beside_a_plant(scenario, tmp_path)
+    plant.SetFreeBodyPose(context, body("fastener_square_3"), RigidTransform([0.05, 0.40, 0.01]))
+    poses = seen()
     assert "fastener_square_3" not in {item.id for item in policy.stock(poses)}
     strays = policy.strays(poses, TaskState(), set())
     assert [o for o, _ in strays] == ["fastener_square_3"]
@@ -128,15 +141,8 @@ def test_an_object_lifted_straight_up_from_its_slot_is_not_stock(scenario, tmp_p
     # seen in a Table III run: fastener_square_4 16 cm above its slot, just under the left
     # gripper (which the controller believed empty), and the robot set off to fetch it
     from pydrake.math import RigidTransform
-    from tcirl_drake.main_job import run_scenario
-    extended = run_scenario(scenario, tmp_path, scripted=True).extended
-    workcell = build_workcell(scenario, GRID, scenario.collaboration_human, model=extended)
-    plant, policy = workcell.station.plant, workcell.policy
-    context = plant.GetMyMutableContextFromRoot(workcell.simulator.get_mutable_context())
-    body = plant.GetBodyByName("fastener_square", plant.GetModelInstanceByName("fastener_square_4"))
-    resting = plant.GetFreeBodyPose(context, body).translation()
-    assert "fastener_square_4" in {item.id for item in policy.stock(
-        policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context)))}
-    plant.SetFreeBodyPose(context, body, RigidTransform(resting + [0.0, 0.0, 0.15]))
-    poses = policy.GetInputPort("body_poses").Eval(policy.GetMyContextFromRoot(workcell.context))
-    assert "fastener_square_4" not in {item.id for item in policy.stock(poses)}
+    policy, plant, context, body, seen = _policy_beside_a_plant(scenario, tmp_path)
+    resting = plant.GetFreeBodyPose(context, body("fastener_square_4")).translation()
+    assert "fastener_square_4" in {item.id for item in policy.stock(seen())}
+    plant.SetFreeBodyPose(context, body("fastener_square_4"), RigidTransform(resting + [0.0, 0.0, 0.15]))
+    assert "fastener_square_4" not in {item.id for item in policy.stock(seen())}
