@@ -52,7 +52,7 @@ def _cmd_run(args) -> int:
     result = run_scenario(scenario, out, scripted=args.scripted, meshcat=not args.no_meshcat)
     elapsed = time.perf_counter() - started
     print()
-    print(run_report_text(scenario.source, result, elapsed))
+    print(run_report_text(result, elapsed))
     if args.json:
         report = run_report_json(scenario.source, "scripted" if args.scripted else "simulated",
                                  result, elapsed)

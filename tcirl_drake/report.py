@@ -116,7 +116,7 @@ def counts_text(counts: dict[str, tuple[int, int]]) -> str:
             + f"  accuracy {accuracy:.0f}%")
 
 
-def run_report_text(source: str, result, elapsed_s: float) -> str:
+def run_report_text(result, elapsed_s: float) -> str:
     """The readable report of one run (``main_job.RunResult``): learned constraints,
     extension, Table I, Table III counts, timing and the files written."""
     record, grid = result.record, result.extended.grid

@@ -79,7 +79,7 @@ def run_suite(folder: Path, sizes: list[AssemblyGrid], scripted: bool, out_root:
 
 def _write_report(out: Path, source: str, mode: str, result, elapsed_s: float) -> None:
     """Each run's own report beside its logs, so a lost pick can be looked into later."""
-    (out / "report.txt").write_text(run_report_text(source, result, elapsed_s) + "\n")
+    (out / "report.txt").write_text(f"{source}\n\n{run_report_text(result, elapsed_s)}\n")
     (out / "report.json").write_text(
         json.dumps(run_report_json(source, mode, result, elapsed_s), indent=2) + "\n")
 
