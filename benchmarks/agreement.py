@@ -43,12 +43,11 @@ from tcirl_drake.learning.maxent_irl import maxent_irl
 from tcirl_drake.learning.mdp import ConstraintGuidedMDP
 from tcirl_drake.learning.planning import value_iteration
 from tcirl_drake.learning.receding_horizon import (EXACT_TABLE_SIZE, TAIL_TABLE_SIZE,
-                                                   RecedingHorizonPlanner)
+                                                   TIE_TOLERANCE, RecedingHorizonPlanner)
 from tcirl_drake.task import AssemblyGrid
 from tcirl_drake.task.style import all_styles
 
 GAMMA = 0.9
-TIE = 1e-9
 
 
 def task_states(vf) -> dict[int, list[tuple[int, int]]]:
@@ -92,7 +91,7 @@ def compare(grid, vf, planner, by_level, geometry) -> tuple[int, int, int, float
                         + GAMMA * vf.value[m | (np.int64(1) << a.astype(np.int64)), a])
             gap = q(exact[differ]) - q(approx[differ])
             loss += float(gap.sum())
-            ties += int((gap <= TIE).sum())
+            ties += int((gap <= TIE_TOLERANCE).sum())
     return agree, total, ties, loss, scale
 
 

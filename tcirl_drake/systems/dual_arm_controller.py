@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -110,31 +111,43 @@ class ControllerState(Immutable):
     q: np.ndarray | None = None                    # current target (planner order)
 
 
+class PathNote(NamedTuple):
+    """A move the swept check re-routed or could not clear."""
+    t: float
+    arm: str
+    doing: str                     # "moving" or "carrying <object>"
+    near: str                      # the object, or "the left arm" / "the right arm"
+    distance: float                # m, closest approach before re-routing
+    start: tuple                   # TCP position where the move begins (m)
+    end: tuple                     # and where it ends
+
+
 @dataclass
 class ClearedPlan:
     """Steps after the swept check, the configuration they end in, the moves it re-routed
     and those it could not clear (see ``DualArmController.detours`` for the records)."""
     steps: list[Step]
     q: np.ndarray
-    detours: list[tuple] = field(default_factory=list)
-    tight: list[tuple] = field(default_factory=list)
+    detours: list[PathNote] = field(default_factory=list)
+    tight: list[PathNote] = field(default_factory=list)
     target: str = ""
 
-    def _pushes(self) -> list[tuple]:
+    def _pushes(self) -> list[PathNote]:
         """Uncleared moves near an object other than the target. What this guards against
         is knocking objects off the stack: the target is about to be grasped (a push on
         it ends in the gripper), and the other arm is tucked away by ``_cleared`` when
         it can be."""
-        return [r for r in self.tight if r[3] != self.target and not r[3].endswith(" arm")]
+        return [n for n in self.tight if n.near != self.target and not n.near.endswith(" arm")]
 
     @property
     def worst(self) -> float:
         """The closest such a move comes to an object (m; inf when all keep clear)."""
-        return min((r[4] for r in self._pushes()), default=math.inf)
+        return min((n.distance for n in self._pushes()), default=math.inf)
 
     @property
     def nearest(self) -> str:
-        return min(self._pushes(), key=lambda r: r[4], default=(0, "", "", "nothing", 0))[3]
+        pushes = self._pushes()
+        return min(pushes, key=lambda n: n.distance).near if pushes else "nothing"
 
 
 class DualArmController(LeafSystem):
@@ -165,9 +178,8 @@ class DualArmController(LeafSystem):
         self.plans: list[tuple[float, str, str, str]] = []   # (t, object, arm, hand)
         self.returned: list[tuple[float, str, str]] = []     # (t, object, arm) put back
         self.started: list[tuple[float, str, str]] = []      # (t, object, arm) arm sets off
-        # (t, arm, doing, what it came near, distance m, TCP from, TCP to)
-        self.detours: list[tuple] = []   # segments split to keep clear
-        self.tight: list[tuple] = []     # segments that could not be
+        self.detours: list[PathNote] = []   # segments split to keep clear
+        self.tight: list[PathNote] = []     # segments that could not be
         self._command = self.DeclareAbstractInputPort(
             "command", AbstractValue.Make(PolicyCommand((), None)))
         self._robot_state = self.DeclareVectorInputPort("robot_state", 36)
@@ -362,10 +374,11 @@ class DualArmController(LeafSystem):
                     return self._clearance.along(a, b, arm, held, ignore, allowance).distance >= MIN_CLEARANCE
                 split = self._way_back(taken, q, goal, step.arm, clear) or \
                     self._split(step.arm, q, goal, clear)
-                record = (t, step.arm, f"carrying {held}" if held else "moving", first.what,
-                          round(first.distance, 4),
-                          tuple(np.round(self._planner.tcp_pose(q, step.arm).translation(), 3)),
-                          tuple(np.round(self._planner.tcp_pose(goal, step.arm).translation(), 3)))
+                record = PathNote(
+                    t, step.arm, f"carrying {held}" if held else "moving", first.what,
+                    round(first.distance, 4),
+                    tuple(np.round(self._planner.tcp_pose(q, step.arm).translation(), 3)),
+                    tuple(np.round(self._planner.tcp_pose(goal, step.arm).translation(), 3)))
                 (tight if split is None else detours).append(record)
                 pieces = split or pieces
             taken[self._key(q, goal, step.arm)] = pieces
