@@ -13,6 +13,12 @@ station's weld constraints to match (Drake keeps their status in the plant conte
 A target neither arm can reach is reported in ``failures`` (object, arm, reason) before
 any arm moves, and the delivery is skipped.
 
+When the part and the fastener go by different arms, the fastener's arm fetches while the
+part's arm holds the part out (``_overlapped``), so the person is not left waiting with
+one object in hand. Only one arm moves at a time, so the swept check of each move, made
+with the other arm standing still, holds; an arm holding an object out lets go on its own
+once the person has it (an ``offer``).
+
 With a SweptClearance (and the ``body_poses`` input it then needs), every segment of a
 plan is checked against the objects and the other arm before anything moves; one that
 comes closer than MIN_CLEARANCE is split at the TCP's straight-line midpoint (solved by
@@ -87,15 +93,22 @@ def _points_down(X: RigidTransform) -> bool:
 
 @dataclass(frozen=True)
 class Step(Immutable):
-    kind: str                      # "move", "grasp", "release", "wait_taken", "pause"
+    kind: str                      # "move", "grasp", "release", "offer", "wait_released"
     arm: str = ""
     q: np.ndarray | None = None    # move: the 18 YuMi positions to reach
     object_id: str = ""
     fingers: float = FINGERS_OPEN
-    duration: float = 0.0          # pause
     back: tuple = ()               # (q above the slot, q at the slot): to put the object back
     starts: str = ""               # the object whose delivery begins with this step
     via: tuple = ()                # move: waypoints to pass through on the way to q
+
+
+@dataclass(frozen=True)
+class Offer(Immutable):
+    """An object an arm holds out at a handover pose until the person takes it."""
+    object_id: str
+    back: tuple = ()                 # as Step.back: to put it back if the person moves on
+    since: float | None = None       # when the tracker first saw the person holding it
 
 
 @dataclass(frozen=True)
@@ -104,11 +117,11 @@ class ControllerState(Immutable):
     steps: tuple[Step, ...] = ()
     index: int = 0
     motion: Motion | None = None
-    since: float | None = None                     # when a pause began
     returning: bool = False                        # putting an object back after an abort
     held: tuple[str | None, str | None] = (None, None)
     fingers: tuple[float, float] = (FINGERS_OPEN, FINGERS_OPEN)
     q: np.ndarray | None = None                    # current target (planner order)
+    offers: tuple[Offer | None, Offer | None] = (None, None)
 
 
 class PathNote(NamedTuple):
@@ -148,6 +161,40 @@ class ClearedPlan:
     def nearest(self) -> str:
         pushes = self._pushes()
         return min(pushes, key=lambda n: n.distance).near if pushes else "nothing"
+
+
+@dataclass
+class DeliveryPlan:
+    """One delivery after the swept check: ``fetch`` up to holding the object out,
+    ``away`` from the person taking it back to the ready pose."""
+    arm: str
+    delivery: Delivery
+    fetch: ClearedPlan
+    away: ClearedPlan
+
+    @property
+    def steps(self) -> list[Step]:
+        return self.fetch.steps + self.away.steps
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.away.q
+
+    @property
+    def detours(self) -> list[PathNote]:
+        return self.fetch.detours + self.away.detours
+
+    @property
+    def tight(self) -> list[PathNote]:
+        return self.fetch.tight + self.away.tight
+
+    @property
+    def worst(self) -> float:
+        return min(self.fetch.worst, self.away.worst)
+
+    @property
+    def nearest(self) -> str:
+        return min((self.fetch, self.away), key=lambda p: p.worst).nearest
 
 
 class DualArmController(LeafSystem):
@@ -205,10 +252,13 @@ class DualArmController(LeafSystem):
         if s.index >= len(s.steps):
             return "both arms idle"
         step = s.steps[s.index]
-        if step.kind == "wait_taken":
-            return f"the {step.arm} arm holding {step.object_id} out, waiting for the person to take it"
-        held = s.held[ARMS.index(step.arm)]
-        return f"the {step.arm} arm at a '{step.kind}' step" + (f" holding {held}" if held else "")
+        words = [f"the {arm} arm holding {offer.object_id} out, waiting for the person to take it"
+                 for arm, offer in zip(ARMS, s.offers) if offer is not None]
+        if step.kind != "wait_released":
+            held = s.held[ARMS.index(step.arm)]
+            words.insert(0, f"the {step.arm} arm at a '{step.kind}' step"
+                         + (f" holding {held}" if held else ""))
+        return "; ".join(words) or f"the {step.arm} arm letting go of {step.object_id}"
 
     # ---------------------------------------------------------------- planning
 
@@ -221,13 +271,18 @@ class DualArmController(LeafSystem):
 
     def plan_assistance(self, assistance: Assistance, q_start: np.ndarray, t: float,
                         person_holds=()) -> list[Step]:
-        steps, q = [], q_start.copy()
-        elsewhere = {o for o in person_holds if o}    # objects not where they were seen
-        for delivery in (assistance.part, assistance.tool):
-            plan, q = self._plan_delivery(delivery, q, frozenset(elsewhere), t)
-            steps += plan
-            elsewhere.add(delivery.object_id)
-        return steps
+        elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
+        part = self._plan_delivery(assistance.part, q_start, elsewhere, t)
+        tool = self._plan_delivery(assistance.tool, part.q if part else q_start,
+                                   elsewhere | {assistance.part.object_id}, t)
+        plans = [p for p in (part, tool) if p is not None]
+        if part is not None and tool is not None:
+            both = self._overlapped(part, tool, elsewhere, t)
+            plans = [both] if both is not None else plans
+        for plan in plans:
+            self.detours += plan.detours
+            self.tight += plan.tight
+        return [step for plan in plans for step in plan.steps]
 
     def _candidates(self, delivery: Delivery, q: np.ndarray):
         """(arm, steps before its poses, the configuration they start from), in the order
@@ -244,15 +299,14 @@ class DualArmController(LeafSystem):
                 yield arm, [Step("move", other_arm(arm), tucked)], tucked
 
     def _plan_delivery(self, delivery: Delivery, q: np.ndarray, elsewhere: frozenset[str],
-                       t: float) -> tuple[list[Step], np.ndarray]:
-        """The steps of one delivery, planned before anything moves, and the configuration
-        they end in. IK for every pose, then the swept check (``_cleared``) of every move.
-        The first candidate (``_candidates``) whose moves all keep clear of the objects is
-        taken. When none does, the one that comes least close is, unless it would still
-        push into an object by more than MAX_PUSH: then the delivery is skipped and
-        reported in ``failures``, for an arm that sweeps through the stack knocks objects
-        off it, and one that wedges can make the plant state non-finite (two Table III
-        runs ended so). Nothing is planned when no arm reaches."""
+                       t: float) -> DeliveryPlan | None:
+        """One delivery, planned before anything moves: IK for every pose, then the swept
+        check (``_cleared``) of every move. The first candidate (``_candidates``) whose
+        moves all keep clear of the objects is taken. When none does, the one that comes
+        least close is, unless it would still push into an object by more than MAX_PUSH:
+        then the delivery is skipped and reported in ``failures``, for an arm that sweeps
+        through the stack knocks objects off it, and one that wedges can make the plant
+        state non-finite (two Table III runs ended so). None when nothing is planned."""
         reasons, best = [], None
         for arm, before, start in self._candidates(delivery, q):
             tucked = f" (with the {other_arm(arm)} arm tucked back)" if before else ""
@@ -261,21 +315,93 @@ class DualArmController(LeafSystem):
             except UnreachableTarget as e:
                 reasons.append(f"{e}{tucked}")
                 continue
-            plan = self._cleared(poses, q, elsewhere, delivery.object_id, t)
-            if best is None or plan.worst > best[0].worst:
-                best = (plan, arm)
+            k = next(i for i, step in enumerate(poses) if step.kind == "offer") + 1
+            fetch = self._cleared(poses[:k], q, elsewhere, delivery.object_id, t)
+            away = self._cleared(poses[k:], fetch.q, elsewhere | {delivery.object_id},
+                                 delivery.object_id, t)
+            plan = DeliveryPlan(arm, delivery, fetch, away)
+            if best is None or plan.worst > best.worst:
+                best = plan
             if plan.worst >= MIN_CLEARANCE:
                 break
             reasons.append(f"the {arm} arm{tucked} would pass {-1e3 * plan.worst:.0f} mm into "
                            f"{plan.nearest}")
-        if best is None or best[0].worst < -MAX_PUSH:
+        if best is None or best.worst < -MAX_PUSH:
             self.failures.append((delivery.object_id, delivery.arm, "; ".join(reasons)))
-            return [], q
-        plan, arm = best
-        self.plans.append((t, delivery.object_id, arm, delivery.hand))
-        self.detours += plan.detours
-        self.tight += plan.tight
-        return plan.steps, plan.q
+            return None
+        self.plans.append((t, delivery.object_id, best.arm, delivery.hand))
+        return best
+
+    def _overlapped(self, part: DeliveryPlan, tool: DeliveryPlan, elsewhere: frozenset[str],
+                    t: float) -> DeliveryPlan | None:
+        """Both deliveries with the tool's arm fetching while the part's arm holds the part
+        out, so the person is not kept waiting for the fastener. The tool's arm goes all
+        the way to its handover pose, or, when the two handover poses are not clear of each
+        other (an arm handing over on the far side crosses the other's way), it lifts the
+        fastener above its slot and waits there until the part's arm has gone back.
+        Each arm moves only while the other stands still, and each move is checked again
+        with the other arm where it then stands. None (one delivery after the other) when
+        such a move does not keep clear, or the arms would have to move together."""
+        if part.arm == tool.arm or \
+                any(step.kind == "move" and step.arm != tool.arm for step in tool.fetch.steps) or \
+                any(step.kind == "move" and step.arm != part.arm for step in part.away.steps):
+            return None
+        away = elsewhere | {part.delivery.object_id}
+        arms = self._planner.arm_indices("left") + self._planner.arm_indices("right")
+        steps = tool.fetch.steps
+        for wait_at in (len(steps), self._lifted(tool)):
+            ahead = self._still_clear(steps[:wait_at], part.fetch.q, away, tool.delivery.object_id)
+            back = ahead and self._still_clear(part.away.steps, ahead.q,
+                                               away | {tool.delivery.object_id},
+                                               part.delivery.object_id)
+            if back is None:
+                continue
+            rest = self._still_clear(steps[wait_at:], back.q, away, tool.delivery.object_id,
+                                     must=False)
+            if not np.allclose(rest.q[arms], tool.fetch.q[arms]):
+                continue
+            both = ClearedPlan(part.fetch.steps + ahead.steps + back.steps + rest.steps, rest.q,
+                               part.fetch.detours + tool.fetch.detours + part.away.detours,
+                               part.fetch.tight + tool.fetch.tight, part.delivery.object_id)
+            return DeliveryPlan(tool.arm, tool.delivery, both, tool.away)
+        return None
+
+    def _still_clear(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str],
+                     target: str, must: bool = True) -> ClearedPlan | None:
+        """``steps`` (already through ``_cleared``) from q with the other arm, in each move,
+        where it stands in q; None (``must``) when a move then comes closer than
+        MIN_CLEARANCE to an object or the other arm. Nothing is re-routed here."""
+        out, q, away = [], q.copy(), set(elsewhere)
+        for step in steps:
+            if step.kind != "move":
+                if step.kind in ("release", "offer"):
+                    away.add(step.object_id)
+                out.append(step)
+                continue
+            still = self._planner.arm_indices(other_arm(step.arm))
+            way = [p.copy() for p in step.via + (step.q,)]
+            for p in way:
+                p[still] = q[still]
+            held = step.object_id if step.fingers == FINGERS_HOLD and step.object_id else None
+            allowance = {} if target in away else {target: MIN_CLEARANCE}
+            start = q
+            for p in way:
+                if must and self._clearance is not None and self._clearance.along(
+                        start, p, step.arm, held, frozenset(away), allowance).distance < MIN_CLEARANCE:
+                    return None
+                start = p
+            out.append(replace(step, q=way[-1], via=tuple(way[:-1])))
+            q = way[-1]
+        return ClearedPlan(out, q, target=target)
+
+    def _lifted(self, plan: DeliveryPlan) -> int:
+        """How many of the fetch's steps take the object up to above its slot."""
+        grasp = next(k for k, step in enumerate(plan.fetch.steps) if step.kind == "grasp")
+        slot = np.array(plan.delivery.position[:2])
+        above = [k for k, step in enumerate(plan.fetch.steps) if k > grasp and step.kind == "move"
+                 and step.arm == plan.arm and np.linalg.norm(
+                     self._planner.tcp_pose(step.q, plan.arm).translation()[:2] - slot) < 0.01]
+        return (above[-1] if above else grasp) + 1
 
     def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position) -> list[Step]:
         x, y, _ = position
@@ -312,6 +438,11 @@ class DualArmController(LeafSystem):
         over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0])
         handover = solve(arm, top_down((hx, hy, hz)), down[0] if over is None else over,
                          f"the handover pose for {what}").q
+        # A waypoint a few centimetres from the pose it leads to, on another IK branch,
+        # would turn that short move into a swing of several seconds (8 s seen at the
+        # handover): solve it from that pose instead, or leave it out.
+        high = self._same_branch(arm, high, down[0], (x, y, TRANSIT_HEIGHT))
+        over = self._same_branch(arm, over, handover, (hx, hy, TRANSIT_HEIGHT))
         ready = waypoint(ready_point(arm), handover)
         back = (down[0], at)
         keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
@@ -321,37 +452,50 @@ class DualArmController(LeafSystem):
                    for p in keep(down[::-1] + [high, over, handover])]
         path_away = [Step("move", arm, p) for p in keep([over, ready if ready is not None else q])]
         return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
-                Step("wait_taken", arm, handover, what, back=back),
-                Step("pause", arm, handover, what, duration=LET_GO_DELAY),
-                Step("release", arm, handover, what)] + path_away
+                Step("offer", arm, handover, what, FINGERS_HOLD, back=back),
+                Step("wait_released", arm, handover, what)] + path_away
 
+
+    def _same_branch(self, arm: str, waypoint: np.ndarray | None, pose: np.ndarray,
+                     target) -> np.ndarray | None:
+        """``waypoint`` (at ``target``) if the move from it to ``pose`` is no IK branch
+        change; else the waypoint solved from ``pose``, or None if that changes branch too."""
+        if waypoint is None or _largest_step([waypoint, pose]) <= BRANCH_JUMP:
+            return waypoint
+        try:
+            again = self._planner.solve(arm, top_down(target), pose, near_seed=True).q
+        except UnreachableTarget:
+            return None
+        return again if _largest_step([again, pose]) <= BRANCH_JUMP else None
 
     # ---------------------------------------------------------------- swept clearance
 
     def _cleared(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str], target: str,
-                 t: float) -> ClearedPlan:
+                 t: float, pinned: str = "") -> ClearedPlan:
         """``steps`` (from q, delivering ``target``) with each move that passes closer
         than MIN_CLEARANCE to an object not ``elsewhere`` split into pieces that do not
         (the target itself: closer than touching, before it is grasped); when it is the
-        other arm that is in the way, that arm is first tucked back into its home pose."""
+        other arm that is in the way, that arm is first tucked back into its home pose
+        (not the ``pinned`` arm: it holds an object out). In each move the other arm
+        stays where it is."""
         if self._clearance is None:
-            return ClearedPlan(steps, steps[-1].q if steps else q)
-        out, tucked = [], None       # tucked: (arm, its joint indices, their home values)
+            return ClearedPlan(steps, steps[-1].q if steps else q, target=target)
+        out, tucked = [], False
         taken = {}                   # the waypoints of each move so far, by its two ends
         detours, tight = [], []
         q = q.copy()
         away = set(elsewhere)        # not where the checker last saw them
         for step in steps:
             if step.kind != "move":
-                if step.kind == "release":
+                if step.kind in ("release", "offer"):
                     away.add(step.object_id)
                 out.append(step)
                 continue
             ignore = frozenset(away)
             allowance = {} if target in away else {target: MIN_CLEARANCE}
             goal = step.q.copy()
-            if tucked is not None and step.arm != tucked[0]:
-                goal[tucked[1]] = tucked[2]
+            still = self._planner.arm_indices(other_arm(step.arm))
+            goal[still] = q[still]
             # the fingers as they will be commanded (IK leaves them as it found them)
             for arm in ARMS:
                 opening = step.fingers if arm == step.arm else FINGERS_OPEN
@@ -359,14 +503,15 @@ class DualArmController(LeafSystem):
             held = step.object_id if step.fingers == FINGERS_HOLD and step.object_id else None
             first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
             other = other_arm(step.arm)
-            if first.distance < MIN_CLEARANCE and first.what == f"the {other} arm" and tucked is None:
+            if first.distance < MIN_CLEARANCE and first.what == f"the {other} arm" and \
+                    not tucked and other != pinned:
                 home = self._planner.with_arm_at_sync(q, other)
-                if self._clearance.along(q, home, other, None, ignore).distance >= MIN_CLEARANCE:
-                    indices = self._planner.arm_indices(other)
-                    tucked = (other, indices, home[indices])
+                if not np.allclose(home, q) and \
+                        self._clearance.along(q, home, other, None, ignore).distance >= MIN_CLEARANCE:
+                    tucked = True
                     out.append(Step("move", other, home))
                     q = home
-                    goal[indices] = home[indices]
+                    goal[still] = home[still]
                     first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
             pieces = [goal]
             if first.distance < MIN_CLEARANCE:
@@ -454,8 +599,7 @@ class DualArmController(LeafSystem):
             s = replace(s, q=self._measured_q(context))
         command: PolicyCommand = self._command.Eval(context)
         busy = s.index < len(s.steps)
-        if busy and not s.returning and command.placed != s.handled and \
-                s.steps[s.index].kind not in ("pause", "release"):
+        if busy and not s.returning and command.placed != s.handled:
             s = self._abort(s, t, self._observe(context))
         elif not busy and s.returning:
             s = replace(s, returning=False, handled=None)
@@ -476,39 +620,83 @@ class DualArmController(LeafSystem):
 
     def _abort(self, s: ControllerState, t: float, person_holds=()) -> ControllerState:
         """The observed state moved on during a delivery (the person did something else):
-        from where the arm is now, put back what the gripper holds, rise clear of the
-        stack, go home, and plan afresh (each move checked like a delivery's)."""
+        from where the arms are now, one after the other (first the one that was moving),
+        each puts back what it holds (what the person has already taken it lets go of),
+        rises clear of the stack and goes home; then it plans afresh. Each move is checked
+        like a delivery's."""
         step = s.steps[s.index]
-        arm = step.arm
-        held = s.held[ARMS.index(arm)]
         if s.motion is not None:       # stop where the arm is, not where the move began
             s = replace(s, q=s.motion.sample(t)[0], motion=None)
+        ignore = frozenset(o for o in person_holds if o)
+        offers, steps, q = list(s.offers), [], s.q
+        for arm in (step.arm, other_arm(step.arm)):
+            k = ARMS.index(arm)
+            offer, held, back = offers[k], s.held[k], step.back if arm == step.arm else ()
+            if offer is not None and offer.since is not None:    # the person has it
+                held = None
+            elif offer is not None:
+                offers[k], back = None, offer.back
+            if arm != step.arm and held is None and offer is None and self._at_ready(q, arm):
+                continue
+            plan = self._cleared(self._going_home(arm, q, held, back, offer, t), q, ignore,
+                                 held or "", t)
+            self.detours += plan.detours
+            self.tight += plan.tight
+            steps += plan.steps
+            q = plan.q
+        return replace(s, steps=tuple(steps), index=0, motion=None, returning=True,
+                       offers=tuple(offers))
+
+    def _at_ready(self, q: np.ndarray, arm: str) -> bool:
+        return bool(np.linalg.norm(self._planner.tcp_pose(q, arm).translation()
+                                   - ready_point(arm)) < 0.01)
+
+    def _going_home(self, arm: str, q: np.ndarray, held: str | None, back: tuple,
+                    offer: Offer | None, t: float) -> list[Step]:
+        """One arm's way home after an abort, from q: let go of what the person took, or put
+        back what it holds, or rise above the stack; then to the ready pose."""
         try:
-            home = self._planner.solve(arm, top_down(ready_point(arm)), s.q, "the ready pose").q
+            home = self._planner.solve(arm, top_down(ready_point(arm)), q, "the ready pose").q
         except UnreachableTarget:
-            home = s.q
+            home = q
         steps = []
-        if held is not None and step.back:
-            above, at = step.back
+        if offer is not None and offer.since is not None:
+            steps = [Step("wait_released", arm, object_id=offer.object_id)]
+        elif held is not None and back:
+            above, at = back
             self.returned.append((t, held, arm))
             steps = [Step("move", arm, above, held, FINGERS_HOLD),
                      Step("move", arm, at, held, FINGERS_HOLD), Step("release", arm, at, held),
                      Step("move", arm, above)]
         else:
-            x, y, z = self._planner.tcp_pose(s.q, arm).translation()
+            x, y, z = self._planner.tcp_pose(q, arm).translation()
             if z < TRANSIT_HEIGHT:
                 try:
                     steps = [Step("move", arm, self._planner.solve(
-                        arm, top_down((x, y, TRANSIT_HEIGHT)), s.q, "a pose above the stack").q)]
+                        arm, top_down((x, y, TRANSIT_HEIGHT)), q, "a pose above the stack").q)]
                 except UnreachableTarget:
                     pass
-        steps.append(Step("move", arm, home))
-        plan = self._cleared(steps, s.q, frozenset(o for o in person_holds if o), held or "", t)
-        self.detours += plan.detours
-        self.tight += plan.tight
-        return replace(s, steps=tuple(plan.steps), index=0, motion=None, since=None, returning=True)
+        return steps + [Step("move", arm, home)]
+
+    def _let_go(self, s: ControllerState, t: float, context) -> ControllerState:
+        """An arm holding an object out opens LET_GO_DELAY after the tracker first sees the
+        person holding it."""
+        if not any(s.offers):
+            return s
+        holds = self._human.Eval(context)
+        offers, held, fingers = list(s.offers), list(s.held), list(s.fingers)
+        for k, offer in enumerate(offers):
+            if offer is None:
+                continue
+            if offer.since is None:
+                if offer.object_id in holds:
+                    offers[k] = replace(offer, since=t)
+            elif t >= offer.since + LET_GO_DELAY:
+                offers[k], held[k], fingers[k] = None, None, FINGERS_OPEN
+        return replace(s, offers=tuple(offers), held=tuple(held), fingers=tuple(fingers))
 
     def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
+        s = self._let_go(s, t, context)
         while s.index < len(s.steps):
             step = s.steps[s.index]
             arm_k = ARMS.index(step.arm)
@@ -528,14 +716,12 @@ class DualArmController(LeafSystem):
                 held, fingers = list(s.held), list(s.fingers)
                 held[arm_k], fingers[arm_k] = step.object_id, step.fingers
                 s = replace(s, held=tuple(held), fingers=tuple(fingers), index=s.index + 1)
-            elif step.kind == "pause":
-                if s.since is None:
-                    s = replace(s, since=t)
-                if t < s.since + step.duration:
-                    return s
-                s = replace(s, since=None, index=s.index + 1)
-            elif step.kind == "wait_taken":
-                if step.object_id not in self._human.Eval(context):
+            elif step.kind == "offer":
+                offers = list(s.offers)
+                offers[arm_k] = Offer(step.object_id, step.back)
+                s = replace(s, offers=tuple(offers), index=s.index + 1)
+            elif step.kind == "wait_released":
+                if s.offers[arm_k] is not None:
                     return s
                 s = replace(s, index=s.index + 1)
             elif step.kind == "release":
