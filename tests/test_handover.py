@@ -62,6 +62,34 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     assert workcell.task_state().tools == ((11, "fastener_square_1"),)
 
 
+def test_the_fastener_arm_fetches_while_the_part_is_held_out(scenario):
+    """Part and fastener from opposite sides of the stack, each to the hand on its own
+    side: the left arm sets off for the fastener before the person has taken the part
+    from the right arm, and both still end up placed."""
+    from dataclasses import replace
+    stock = {i.id: i for i in scenario.workcell.stack_placement().stock(scenario.workcell.catalogue())}
+    command = PolicyCommand((), 11, Assistance(
+        11, _delivery(stock, "part_blue_square_1", "right", "left"),
+        _delivery(stock, "fastener_square_1", "left", "right")))
+    workcell = build_workcell(scenario, GRID, replace(scenario.teaching.human, tool_hand="right"),
+                              fixed_command=command, human_first=0)
+
+    def done(w):
+        h = w.human.GetMyContextFromRoot(w.context)
+        return 11 in w.task_state().placed and w.human.idle(h) and \
+            w.controller.idle(w.controller.GetMyContextFromRoot(w.context))
+
+    timing = run(workcell, done, max_time=60.0)
+    assert timing["simulated_s"] < 60.0, "the handover did not finish"
+    started = {o: t for t, o, _ in workcell.controller.started}
+    taken = {o: t for t, o, _ in workcell.handovers}
+    assert started["fastener_square_1"] < taken["part_blue_square_1"]
+    assert [(o, g) for _, o, g in workcell.handovers] == [
+        ("part_blue_square_1", "human_left"), ("fastener_square_1", "human_right")]
+    assert workcell.task_state().tools == ((11, "fastener_square_1"),)
+    assert workcell.held == set() and workcell.controller.tight == []
+
+
 def test_an_unreachable_delivery_is_reported_before_any_arm_moves(scenario):
     station = build_station(scenario)
     controller = DualArmController(station.plant, ArmPlanner(YUMI_POSE, seeds=3),

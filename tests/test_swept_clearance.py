@@ -180,3 +180,66 @@ def test_objects_seen_off_the_desk_are_reported_as_held(station):
     x, y, _ = _slot(station, "fastener_square_4")
     poses[scene.object_bodies["fastener_square_4"]] = RigidTransform([x, y, 0.157])
     assert checker.observe(poses) == {"fastener_square_4"}   # in a hand the tracker missed
+
+
+def test_an_abort_while_the_other_arm_holds_a_part_out_puts_both_away(station, clearance,
+                                                                      planner, at_ready):
+    """Overlapped deliveries, aborted while the left arm goes down for the fastener and the
+    right arm holds the part out: the left arm rises and goes home, then the right arm
+    puts the part back on its slot, unless the person already has it: then it lets go."""
+    from dataclasses import replace
+    from tcirl_drake.systems.dual_arm_controller import ControllerState, Offer
+    heights = {"part_blue_square_1": GRASP_TCP_HEIGHT, "fastener_square_1": GRASP_TCP_HEIGHT}
+    controller = DualArmController(station.plant, planner, heights, clearance=clearance)
+    kinds = {i.id: i.kind for i in station.stock}
+    part = Delivery("part_blue_square_1", kinds["part_blue_square_1"], "right", 0.0, "left",
+                    _slot(station, "part_blue_square_1"))
+    tool = Delivery("fastener_square_1", kinds["fastener_square_1"], "left", 0.0, "right",
+                    _slot(station, "fastener_square_1"))
+    steps = controller.plan_assistance(Assistance(0, part, tool), at_ready, 0.0)
+    offer = next(k for k, s in enumerate(steps) if s.kind == "offer")
+    assert steps[offer].arm == "right"
+    k = next(k for k, s in enumerate(steps) if k > offer and s.kind == "grasp") - 1
+    assert steps[k].arm == "left"          # overlapped: the left arm descends meanwhile
+    holding_out = Offer("part_blue_square_1", steps[offer].back)
+    s = ControllerState(steps=tuple(steps), index=k, q=steps[k - 1].q,
+                        held=(None, "part_blue_square_1"), offers=(None, holding_out))
+
+    aborted = controller._abort(s, 20.0)
+    assert aborted.offers == (None, None) and aborted.returning
+    arms = [step.arm for step in aborted.steps]
+    assert arms == sorted(arms)            # the left arm's moves first, then the right's
+    right = [step for step in aborted.steps if step.arm == "right"]
+    assert [step.kind for step in right] == ["move", "move", "release", "move", "move"]
+    assert right[2].object_id == "part_blue_square_1"
+    assert [o for _, o, _ in controller.returned] == ["part_blue_square_1"]
+
+    taken = controller._abort(replace(s, offers=(None, replace(holding_out, since=19.9))), 20.0)
+    right = [step for step in taken.steps if step.arm == "right"]
+    assert [step.kind for step in right] == ["wait_released", "move"]
+    assert taken.offers == (None, replace(holding_out, since=19.9))
+
+
+@pytest.mark.parametrize("object_id, arm, hand", [("fastener_crisscross_5", "left", "left"),
+                                                   ("part_red_square_1", "right", "right")])
+def test_the_moves_into_and_out_of_the_handover_pose_stay_on_its_ik_branch(station, object_id,
+                                                                           arm, hand):
+    """The waypoint above the handover pose is 1 cm from it; on another IK branch the move
+    between them swung the wrist for 8 s (paper_4x3, the right arm handing over on the
+    person's right). Before the fix the first case changed a joint by 0.56 rad."""
+    from tcirl_drake.systems.dual_arm_controller import BRANCH_JUMP
+    planner = ArmPlanner(YUMI_POSE, seeds=4)
+    q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
+    q = planner.solve(arm, top_down(ready_point(arm)), q).q
+    controller = DualArmController(station.plant, planner, {object_id: GRASP_TCP_HEIGHT})
+    kind = next(i.kind for i in station.stock if i.id == object_id)
+    delivery = Delivery(object_id, kind, arm, 0.0, hand, _slot(station, object_id))
+    steps = controller._poses_for(arm, delivery, q, delivery.position)
+    offer = next(k for k, s in enumerate(steps) if s.kind == "offer")
+    held_out = steps[offer].q
+    at = planner.tcp_pose(held_out, arm).translation()
+    assert at == pytest.approx(handover_point(hand), abs=0.005)
+    joints = planner.arm_indices(arm)
+    for step in steps[offer - 2:offer + 3]:
+        if step.kind == "move" and np.linalg.norm(planner.tcp_pose(step.q, arm).translation() - at) < 0.03:
+            assert np.max(np.abs(step.q[joints] - held_out[joints])) <= BRANCH_JUMP

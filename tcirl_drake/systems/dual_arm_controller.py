@@ -91,6 +91,17 @@ def _points_down(X: RigidTransform) -> bool:
     return X.rotation().matrix()[2, 2] < -np.cos(np.radians(5.0))
 
 
+def _obstacles_along(steps, elsewhere: frozenset[str], target: str):
+    """Each step with the objects the swept check must ignore at it (``elsewhere``, and
+    what the plan has let go of or held out so far: not where the checker saw them), and
+    the allowance for ``target`` (touching, until the plan has let go of it)."""
+    away = set(elsewhere)
+    for step in steps:
+        yield step, frozenset(away), ({} if target in away else {target: MIN_CLEARANCE})
+        if step.kind in ("release", "offer"):
+            away.add(step.object_id)
+
+
 @dataclass(frozen=True)
 class Step(Immutable):
     kind: str                      # "move", "grasp", "release", "offer", "wait_released"
@@ -371,11 +382,9 @@ class DualArmController(LeafSystem):
         """``steps`` (already through ``_cleared``) from q with the other arm, in each move,
         where it stands in q; None (``must``) when a move then comes closer than
         MIN_CLEARANCE to an object or the other arm. Nothing is re-routed here."""
-        out, q, away = [], q.copy(), set(elsewhere)
-        for step in steps:
+        out, q = [], q.copy()
+        for step, ignore, allowance in _obstacles_along(steps, elsewhere, target):
             if step.kind != "move":
-                if step.kind in ("release", "offer"):
-                    away.add(step.object_id)
                 out.append(step)
                 continue
             still = self._planner.arm_indices(other_arm(step.arm))
@@ -383,11 +392,10 @@ class DualArmController(LeafSystem):
             for p in way:
                 p[still] = q[still]
             held = step.object_id if step.fingers == FINGERS_HOLD and step.object_id else None
-            allowance = {} if target in away else {target: MIN_CLEARANCE}
             start = q
             for p in way:
                 if must and self._clearance is not None and self._clearance.along(
-                        start, p, step.arm, held, frozenset(away), allowance).distance < MIN_CLEARANCE:
+                        start, p, step.arm, held, ignore, allowance).distance < MIN_CLEARANCE:
                     return None
                 start = p
             out.append(replace(step, q=way[-1], via=tuple(way[:-1])))
@@ -484,15 +492,10 @@ class DualArmController(LeafSystem):
         taken = {}                   # the waypoints of each move so far, by its two ends
         detours, tight = [], []
         q = q.copy()
-        away = set(elsewhere)        # not where the checker last saw them
-        for step in steps:
+        for step, ignore, allowance in _obstacles_along(steps, elsewhere, target):
             if step.kind != "move":
-                if step.kind in ("release", "offer"):
-                    away.add(step.object_id)
                 out.append(step)
                 continue
-            ignore = frozenset(away)
-            allowance = {} if target in away else {target: MIN_CLEARANCE}
             goal = step.q.copy()
             still = self._planner.arm_indices(other_arm(step.arm))
             goal[still] = q[still]
