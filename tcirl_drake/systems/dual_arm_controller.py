@@ -451,7 +451,10 @@ class DualArmController(LeafSystem):
         # handover): solve it from that pose instead, or leave it out.
         high = self._same_branch(arm, high, down[0], (x, y, TRANSIT_HEIGHT))
         over = self._same_branch(arm, over, handover, (hx, hy, TRANSIT_HEIGHT))
-        ready = waypoint(ready_point(arm), handover)
+        # Back to the configuration the arm set off from when that was its ready pose: solved
+        # from the handover pose (on the far side of the other arm, another IK branch), the
+        # ready pose put the next delivery's first move on a 5 s swing (paper_2x5).
+        ready = q if self._at_ready(q, arm) else waypoint(ready_point(arm), handover)
         back = (down[0], at)
         keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
         path_down = [Step("move", arm, p, back=back) for p in keep([high] + down + [at])]
