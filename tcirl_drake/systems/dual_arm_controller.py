@@ -466,7 +466,6 @@ class DualArmController(LeafSystem):
                 Step("offer", arm, handover, what, FINGERS_HOLD, back=back),
                 Step("wait_released", arm, handover, what)] + path_away
 
-
     def _same_branch(self, arm: str, waypoint: np.ndarray | None, pose: np.ndarray,
                      target) -> np.ndarray | None:
         """``waypoint`` (at ``target``) if the move from it to ``pose`` is no IK branch
@@ -482,13 +481,12 @@ class DualArmController(LeafSystem):
     # ---------------------------------------------------------------- swept clearance
 
     def _cleared(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str], target: str,
-                 t: float, pinned: str = "") -> ClearedPlan:
+                 t: float) -> ClearedPlan:
         """``steps`` (from q, delivering ``target``) with each move that passes closer
         than MIN_CLEARANCE to an object not ``elsewhere`` split into pieces that do not
         (the target itself: closer than touching, before it is grasped); when it is the
-        other arm that is in the way, that arm is first tucked back into its home pose
-        (not the ``pinned`` arm: it holds an object out). In each move the other arm
-        stays where it is."""
+        other arm that is in the way, that arm is first tucked back into its home pose.
+        In each move the other arm stays where it is."""
         if self._clearance is None:
             return ClearedPlan(steps, steps[-1].q if steps else q, target=target)
         out, tucked = [], False
@@ -510,7 +508,7 @@ class DualArmController(LeafSystem):
             first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
             other = other_arm(step.arm)
             if first.distance < MIN_CLEARANCE and first.what == f"the {other} arm" and \
-                    not tucked and other != pinned:
+                    not tucked:
                 home = self._planner.with_arm_at_sync(q, other)
                 if not np.allclose(home, q) and \
                         self._clearance.along(q, home, other, None, ignore).distance >= MIN_CLEARANCE:
