@@ -22,7 +22,7 @@ import argparse
 import time
 
 from tcirl_drake.learning.constraints import ConstraintError
-from tcirl_drake.robustness import judge, paper_run
+from tcirl_drake.runs.robustness import judge, paper_run
 
 
 def _verdicts(seeds, **faults):

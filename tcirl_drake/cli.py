@@ -20,10 +20,10 @@ from tcirl_drake.learning.mdp import MdpTooLarge
 from tcirl_drake.learning.model import (PLANNERS, LearningSettings, extend_task_model,
                                         learn_task_model)
 from tcirl_drake.learning.planning import END
-from tcirl_drake.main_job import run_scenario
-from tcirl_drake.report import (constraints_text, extension_text, plain, run_report_json,
+from tcirl_drake.runs.main_job import run_scenario
+from tcirl_drake.runs.report import (constraints_text, extension_text, plain, run_report_json,
                                 run_report_text)
-from tcirl_drake.scenario import ScenarioError, load_scenario
+from tcirl_drake.workcell.scenario import ScenarioError, load_scenario
 from tcirl_drake.task.grid import AssemblyGrid, GridError
 from tcirl_drake.task.rules import RuleError
 from tcirl_drake.task.stock import StockError
@@ -72,7 +72,7 @@ def _broke_off(reason: str | None) -> bool:
 
 
 def _cmd_table3(args) -> int:
-    from tcirl_drake.table3 import run_suite, table3_text
+    from tcirl_drake.runs.table3 import run_suite, table3_text
 
     sizes = [AssemblyGrid.parse(size) for size in args.sizes.split(",")]
     mode = "scripted (no physics)" if args.scripted else "simulated in Drake"
@@ -133,7 +133,7 @@ def _cmd_show(args) -> int:
     from pydrake.geometry import Meshcat, MeshcatParams
     from pydrake.systems.analysis import Simulator
 
-    from tcirl_drake.station import build_station, frame_workcell
+    from tcirl_drake.workcell.station import build_station, frame_workcell
 
     scenario = load_scenario(args.scenario)
     # Bind to localhost only (Drake's default listens on every interface).
@@ -150,7 +150,7 @@ def _cmd_show(args) -> int:
         Path(args.html).write_text(meshcat.StaticHtml())
         print(f"wrote {args.html} ({args.seconds:g} s of the workcell at rest)")
         if args.screenshot:
-            from tcirl_drake.browser import browser_available, meshcat_page, screenshot
+            from tcirl_drake.viewer.browser import browser_available, meshcat_page, screenshot
             why_not = browser_available()
             if why_not:
                 raise CliError(f"--screenshot needs a headless browser: {why_not}")
@@ -173,7 +173,7 @@ def _cmd_diagram(args) -> int:
     import shutil
     import subprocess
 
-    from tcirl_drake.station import build_station, station_graphviz
+    from tcirl_drake.workcell.station import build_station, station_graphviz
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)

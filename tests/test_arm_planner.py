@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE
-from tcirl_drake.yumi import SYNC_POSE_DEG
+from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE
+from tcirl_drake.models.yumi import SYNC_POSE_DEG
 from tcirl_drake.systems.arm_planner import ArmPlanner, UnreachableTarget, top_down
 from tcirl_drake.task import paper_catalogue
 from tcirl_drake.task.layout import StackPlacement

@@ -3,7 +3,7 @@ import pytest
 from tcirl_drake.learning.assistance import Assistance, NoAssistance, generate_assistance
 from tcirl_drake.learning.conventional import conventional_irl_sizes
 from tcirl_drake.learning.model import extend_task_model, learn_task_model
-from tcirl_drake.scripted_run import collaborate, run_scripted
+from tcirl_drake.runs.scripted_run import collaborate, run_scripted
 from tcirl_drake.task import AssemblyGrid, PartKind, Stock, StockItem, ToolKind
 from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, StackPlacement
 from tcirl_drake.task.objects import ObjectInfo
@@ -105,7 +105,7 @@ def test_conventional_irl_sizes_equal_table_2(size):
 
 def test_same_seed_same_logs_and_faults_change_with_the_seed(paper_person, catalogue, tmp_path):
     from dataclasses import replace
-    from tcirl_drake.scripted_run import TrackerFaults
+    from tcirl_drake.runs.scripted_run import TrackerFaults
     person = replace(paper_person, error_rate=0.3)
     faults = TrackerFaults(100.0, dropout=0.2, misidentification=0.05)
 
@@ -120,7 +120,7 @@ def test_same_seed_same_logs_and_faults_change_with_the_seed(paper_person, catal
 
 
 def test_noisy_tracker_still_gives_the_paper_constraints(paper_person, catalogue):
-    from tcirl_drake.scripted_run import TrackerFaults
+    from tcirl_drake.runs.scripted_run import TrackerFaults
     for seed in range(5):
         run = run_scripted(paper_person, AssemblyGrid(2, 2), AssemblyGrid(4, 3), catalogue,
                            StackPlacement().stock(catalogue), DEFAULT_ARM_HOMES,

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from tcirl_drake.browser import browser_available, meshcat_page, scene_paths, seek
+from tcirl_drake.viewer.browser import browser_available, meshcat_page, scene_paths, seek
 from tcirl_drake.cli import main
 from tcirl_drake.task import paper_catalogue
 

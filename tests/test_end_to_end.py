@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from tcirl_drake.browser import browser_available, meshcat_page, seek
+from tcirl_drake.viewer.browser import browser_available, meshcat_page, seek
 from tcirl_drake.cli import main
-from tcirl_drake.scenario import load_scenario
+from tcirl_drake.workcell.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "scenarios" / "small_2x2.yaml"

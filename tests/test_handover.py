@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from tcirl_drake.learning.assistance import Assistance, Delivery
-from tcirl_drake.scenario import load_scenario
-from tcirl_drake.simulation import build_workcell, run
-from tcirl_drake.station import build_station
+from tcirl_drake.workcell.scenario import load_scenario
+from tcirl_drake.workcell.simulation import build_workcell, run
+from tcirl_drake.workcell.station import build_station
 from tcirl_drake.systems.arm_planner import ArmPlanner
 from tcirl_drake.systems.dual_arm_controller import DualArmController
 from tcirl_drake.systems.policy import PolicyCommand
-from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE
+from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE
 from tcirl_drake.task import AssemblyGrid
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,7 +107,7 @@ def test_an_unreachable_delivery_is_reported_before_any_arm_moves(scenario):
 def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     from dataclasses import replace
     from tcirl_drake.learning.model import extend_task_model, learn_task_model
-    from tcirl_drake.scenario import RuleConfig
+    from tcirl_drake.workcell.scenario import RuleConfig
     model = extend_task_model(learn_task_model(paper_logs, candidate_parts=catalogue.part_kinds), GRID)
     # The person taught red above and blue below, but now wants the opposite.
     contrary = replace(scenario.teaching.human, rules=[
@@ -137,7 +137,7 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
 def _policy_beside_a_plant(scenario, tmp_path):
     """The workcell's policy, a mutable plant context to move objects in, and a function
     that evaluates the policy's body_poses input (what it sees)."""
-    from tcirl_drake.main_job import run_scenario
+    from tcirl_drake.runs.main_job import run_scenario
     extended = run_scenario(scenario, tmp_path, scripted=True).extended
     workcell = build_workcell(scenario, GRID, scenario.collaboration_human, model=extended)
     plant, policy = workcell.station.plant, workcell.policy

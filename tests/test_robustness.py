@@ -18,9 +18,9 @@ from tcirl_drake.learning.demo_log import (DemoLogError, DemonstrationLog, HandS
                                            read_demonstration_log)
 from tcirl_drake.learning.model import LearningSettings, extend_task_model, learn_task_model
 from tcirl_drake.learning.scripted import scripted_demonstrations
-from tcirl_drake.robustness import PAPER_PERSON, TABLE_1_PLAN, judge, paper_run
-from tcirl_drake.scenario import ScenarioError, load_scenario
-from tcirl_drake.scripted_run import collaborate
+from tcirl_drake.runs.robustness import PAPER_PERSON, TABLE_1_PLAN, judge, paper_run
+from tcirl_drake.workcell.scenario import ScenarioError, load_scenario
+from tcirl_drake.runs.scripted_run import collaborate
 from tcirl_drake.task import AssemblyGrid, paper_catalogue
 from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, StackPlacement
 
@@ -143,7 +143,7 @@ def test_an_exhausted_stock_stops_assisting_and_keeps_what_was_done():
 
 
 def test_a_target_only_the_other_arm_reaches_is_delivered_by_it():
-    from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
+    from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
     from tcirl_drake.systems.arm_planner import ArmPlanner
     from tcirl_drake.systems.dual_arm_controller import DualArmController
     scenario = load_scenario(PAPER_4X3)
@@ -159,7 +159,7 @@ def test_a_target_only_the_other_arm_reaches_is_delivered_by_it():
 
 
 def test_a_delivery_blocked_by_the_other_arm_is_planned_with_that_arm_tucked_back():
-    from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
+    from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
     from tcirl_drake.systems.arm_planner import ArmPlanner
     from tcirl_drake.systems.dual_arm_controller import DualArmController
     station = build_station(load_scenario(PAPER_4X3))
@@ -286,7 +286,7 @@ def test_the_same_scenario_twice_gives_identical_reports_and_logs(tmp_path):
 def test_a_simulated_demonstration_replays_identically():
     """Drake, the seeded sensor faults and the simulated person: two runs of the first
     seconds of a demonstration record the same frames."""
-    from tcirl_drake.simulation import build_workcell, run
+    from tcirl_drake.workcell.simulation import build_workcell, run
     scenario = load_scenario(PAPER_4X3)
     scenario.sensor.dropout_rate, scenario.sensor.misidentification_rate = 0.2, 0.05
     scenario.sensor.position_noise_m = 0.01

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from tcirl_drake.cli import main
-from tcirl_drake.scenario import ScenarioError, load_scenario
+from tcirl_drake.workcell.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper_4x3.yaml"

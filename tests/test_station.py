@@ -12,10 +12,10 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 
-from tcirl_drake.models import MODELS_DIR, YUMI_URL, add_model_package
-from tcirl_drake.scenario import load_scenario
-from tcirl_drake.station import build_station
-from tcirl_drake.yumi import ARM_JOINTS, SYNC_POSE_DEG
+from tcirl_drake.models.package import MODELS_DIR, YUMI_URL, add_model_package
+from tcirl_drake.workcell.scenario import load_scenario
+from tcirl_drake.workcell.station import build_station
+from tcirl_drake.models.yumi import ARM_JOINTS, SYNC_POSE_DEG
 
 ROOT = Path(__file__).resolve().parents[1]
 # (lower, upper, velocity) per ABB axis, facts §3.
@@ -62,8 +62,8 @@ def test_station_loads_with_the_network_unavailable(tmp_path):
     # package://drake_models) would fail.
     if subprocess.run(["unshare", "--net", "true"], capture_output=True).returncode != 0:
         pytest.skip("unshare --net is not permitted here, so the network cannot be cut off")
-    code = ("from tcirl_drake.scenario import load_scenario\n"
-            "from tcirl_drake.station import build_station\n"
+    code = ("from tcirl_drake.workcell.scenario import load_scenario\n"
+            "from tcirl_drake.workcell.station import build_station\n"
             f"s = build_station(load_scenario({str(ROOT / 'scenarios' / 'paper_4x3.yaml')!r}))\n"
             "print(s.plant.num_bodies())")
     out = subprocess.run(["unshare", "--net", sys.executable, "-c", code], capture_output=True,
@@ -152,7 +152,7 @@ def test_show_writes_a_static_page(tmp_path):
 
 
 def test_committed_diagram_is_up_to_date(station):
-    from tcirl_drake.station import station_graphviz
+    from tcirl_drake.workcell.station import station_graphviz
     committed = (ROOT / "diagrams" / "station.dot").read_text()
     assert committed == station_graphviz(station), \
         "run: tcirl-drake diagram scenarios/paper_4x3.yaml"

@@ -6,8 +6,8 @@ import pytest
 from pydrake.math import RigidTransform
 
 from tcirl_drake.learning.assistance import Assistance, Delivery
-from tcirl_drake.scenario import load_scenario
-from tcirl_drake.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station, grasp_offset
+from tcirl_drake.workcell.scenario import load_scenario
+from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station, grasp_offset
 from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
 from tcirl_drake.systems.dual_arm_controller import (MIN_CLEARANCE, DualArmController,
                                                      handover_point, ready_point)

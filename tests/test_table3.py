@@ -4,7 +4,7 @@ takes about 45 minutes on two cores and is measured, not tested; see the README)
 import json
 from pathlib import Path
 
-from tcirl_drake.table3 import run_suite, suite_counts, table3_text
+from tcirl_drake.runs.table3 import run_suite, suite_counts, table3_text
 from tcirl_drake.task import AssemblyGrid
 
 SUITE = Path(__file__).resolve().parents[1] / "scenarios" / "table3"

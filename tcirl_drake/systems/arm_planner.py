@@ -23,8 +23,8 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.solvers import Solve
 from pydrake.systems.framework import DiagramBuilder
 
-from tcirl_drake.models import PACKAGE_NAME, YUMI_URL, add_model_package
-from tcirl_drake.yumi import ARM_JOINTS, ARM_SIDE, SYNC_POSE_DEG
+from tcirl_drake.models.package import PACKAGE_NAME, YUMI_URL, add_model_package
+from tcirl_drake.models.yumi import ARM_JOINTS, ARM_SIDE, SYNC_POSE_DEG
 
 
 def add_robot_and_desk(plant, yumi_pose: RigidTransform, robot_url: str = YUMI_URL) -> Parser:

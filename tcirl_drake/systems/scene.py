@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from pydrake.multibody.plant import MultibodyPlant
 
-from tcirl_drake.models import object_body_name
+from tcirl_drake.models.package import object_body_name
 from tcirl_drake.task.objects import ObjectInfo
 from tcirl_drake.task.stock import Stock
 

@@ -40,7 +40,7 @@ from tcirl_drake.task.style import WorkingStyle
 
 HANDS = ("left", "right")
 # A hand holds an object in front of its fingers (towards -x, the robot) and a little
-# below the palm's centre; see tcirl_drake.station.grasp_offset.
+# below the palm's centre; see tcirl_drake.workcell.station.grasp_offset.
 HAND_HOLD_OFFSET = np.array([0.08, 0.0, 0.005])   # palm minus held object (world frame)
 LIFT = 0.10
 # Long moves rise to this palm height first, cross, and come down, as people lift their

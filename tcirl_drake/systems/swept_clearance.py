@@ -23,10 +23,10 @@ from pydrake.multibody.parsing import (AddModel, ModelDirective, ModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
-from tcirl_drake.models import YUMI_URL, object_body_name, object_model_file
+from tcirl_drake.models.package import YUMI_URL, object_body_name, object_model_file
 from tcirl_drake.systems.arm_planner import add_robot_and_desk
 from tcirl_drake.systems.scene import SceneIndex
-from tcirl_drake.yumi import ARM_SIDE
+from tcirl_drake.models.yumi import ARM_SIDE
 
 SAMPLE_STEP = 0.02   # rad: the largest joint change between two samples of a segment
 LIFTED_M = 0.06      # an object's centre this high is held by something: on the desk 11-16 mm,

@@ -21,7 +21,7 @@ from pathlib import Path
 import yaml
 
 from tcirl_drake.learning.model import PLANNERS
-from tcirl_drake.models import resolve_model_url
+from tcirl_drake.models.package import resolve_model_url
 from tcirl_drake.task.grid import AssemblyGrid, GridError
 from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, GridPlacement, StackPlacement
 from tcirl_drake.task.objects import (PAPER_FASTENERS_PER_TYPE, PAPER_PARTS_PER_KIND,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tcirl_drake.task.objects import ObjectInfo, PartKind
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 PACKAGE_NAME = "tcirl_drake_models"
 YUMI_URL = f"package://{PACKAGE_NAME}/yumi/yumi.urdf"
 WORKSPACE = f"package://{PACKAGE_NAME}/workspace"

@@ -20,10 +20,10 @@ from tcirl_drake.learning.assistance import Assistance, NoAssistance
 from tcirl_drake.learning.demo_log import DemonstrationLog, write_demonstration_log
 from tcirl_drake.learning.model import END, ExtendedTaskModel
 from tcirl_drake.learning.scripted import same_shape_tool
-from tcirl_drake.prediction_marker import PredictionMarker
-from tcirl_drake.scenario import Scenario
-from tcirl_drake.scripted_run import AssistStep, CollaborationRecord
-from tcirl_drake.simulation import Workcell, build_workcell, run
+from tcirl_drake.viewer.prediction_marker import PredictionMarker
+from tcirl_drake.workcell.scenario import Scenario
+from tcirl_drake.runs.scripted_run import AssistStep, CollaborationRecord
+from tcirl_drake.workcell.simulation import Workcell, build_workcell, run
 
 SECONDS_PER_PLACEMENT = 45.0      # simulated-time budget per placement before giving up
 STALL_S = 20.0                    # person and arms both idle this long, nothing placed: stop

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from tcirl_drake.main_job import run_scenario
-from tcirl_drake.report import run_report_json, run_report_text
-from tcirl_drake.scenario import ScenarioError, check_scenario, load_scenario
+from tcirl_drake.runs.main_job import run_scenario
+from tcirl_drake.runs.report import run_report_json, run_report_text
+from tcirl_drake.workcell.scenario import ScenarioError, check_scenario, load_scenario
 from tcirl_drake.task.grid import AssemblyGrid
 
 COUNTS = ("prediction", "pick", "handover")

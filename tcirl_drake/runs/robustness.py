@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 
 from tcirl_drake.learning.model import LearningSettings, extend_task_model
 from tcirl_drake.learning.scripted import ScriptedPerson
-from tcirl_drake.scripted_run import ScriptedRun, TrackerFaults, run_scripted
+from tcirl_drake.runs.scripted_run import ScriptedRun, TrackerFaults, run_scripted
 from tcirl_drake.task import AssemblyGrid, WorkingStyle, paper_catalogue
 from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, StackPlacement
 from tcirl_drake.task.rules import paper_rules

@@ -26,11 +26,11 @@ from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from tcirl_drake.models import (YUMI_URL, add_model_package, model_file_url, object_body_name,
+from tcirl_drake.models.package import (YUMI_URL, add_model_package, model_file_url, object_body_name,
                                 object_model_file, WORKSPACE)
 from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET
-from tcirl_drake.yumi import ARM_JOINTS, SYNC_POSE_DEG, TCP_OFFSET
-from tcirl_drake.scenario import Scenario
+from tcirl_drake.models.yumi import ARM_JOINTS, SYNC_POSE_DEG, TCP_OFFSET
+from tcirl_drake.workcell.scenario import Scenario
 from tcirl_drake.task.grid import AssemblyGrid
 from tcirl_drake.task.objects import ObjectInfo
 from tcirl_drake.task.stock import Stock

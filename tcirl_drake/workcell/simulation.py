@@ -21,8 +21,8 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from tcirl_drake.learning.model import ExtendedTaskModel
 from tcirl_drake.learning.scripted import same_shape_tool
-from tcirl_drake.scenario import HumanConfig, Scenario
-from tcirl_drake.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE, Station,
+from tcirl_drake.workcell.scenario import HumanConfig, Scenario
+from tcirl_drake.workcell.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE, Station,
                                  build_station, grasp_offset, resting_height)
 from tcirl_drake.systems.arm_planner import ArmPlanner
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator

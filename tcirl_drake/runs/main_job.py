@@ -16,9 +16,9 @@ from tcirl_drake.learning.demo_log import read_demonstration_logs
 from tcirl_drake.learning.maxent_irl import IrlSettings
 from tcirl_drake.learning.model import (ExtendedTaskModel, LearningSettings, TaskModel,
                                         extend_task_model, learn_task_model)
-from tcirl_drake.plots import plot_plan, plot_timeline
-from tcirl_drake.scenario import Scenario
-from tcirl_drake.scripted_run import CollaborationRecord
+from tcirl_drake.runs.plots import plot_plan, plot_timeline
+from tcirl_drake.workcell.scenario import Scenario
+from tcirl_drake.runs.scripted_run import CollaborationRecord
 
 
 @dataclass
@@ -53,7 +53,7 @@ def learning_settings(scenario: Scenario) -> LearningSettings:
 
 def _run_scripted(scenario: Scenario, out: Path):
     from tcirl_drake.learning.scripted import ScriptedPerson
-    from tcirl_drake.scripted_run import TrackerFaults, run_scripted
+    from tcirl_drake.runs.scripted_run import TrackerFaults, run_scripted
 
     teacher, worker = scenario.teaching.human, scenario.collaboration_human
     person = ScriptedPerson(teacher.style(), teacher.attribute_rules(), teacher.tool_hand,
@@ -78,13 +78,13 @@ def _run_scripted(scenario: Scenario, out: Path):
 
 
 def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
-    from tcirl_drake.simulated_run import PhaseTiming, simulate_collaboration, simulate_teaching
+    from tcirl_drake.runs.simulated_run import PhaseTiming, simulate_collaboration, simulate_teaching
 
     catalogue = scenario.workcell.catalogue()
     meshcat = None
     if with_meshcat:
         from pydrake.geometry import Meshcat, MeshcatParams
-        from tcirl_drake.station import frame_workcell
+        from tcirl_drake.workcell.station import frame_workcell
         meshcat = Meshcat(MeshcatParams(host="localhost"))
         frame_workcell(meshcat)
         print(f"Meshcat (collaboration phase, live): {meshcat.web_url()}")
