@@ -170,24 +170,38 @@ def _cmd_show(args) -> int:
 
 
 def _cmd_diagram(args) -> int:
-    import shutil
-    import subprocess
-
-    from tcirl_drake.workcell.station import build_station, station_graphviz
+    from tcirl_drake.runs.main_job import scripted_run
+    from tcirl_drake.workcell.simulation import build_workcell
+    from tcirl_drake.workcell.station import build_station, diagram_graphviz
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(station_graphviz(build_station(scenario)))
-    print(f"wrote {out}")
-    dot = shutil.which("dot")
-    if dot:
-        svg = out.with_suffix(".svg")
-        subprocess.run([dot, "-Tsvg", str(out), "-o", str(svg)], check=True)
-        print(f"wrote {svg}")
-    else:
-        print("(install graphviz for an SVG rendering: apt-get install graphviz)")
+    out.mkdir(parents=True, exist_ok=True)
+    # The collaboration's policy needs a learned model: the scenario's scripted one
+    # (milliseconds), since the diagram's wiring does not depend on what was learned.
+    extended = scripted_run(scenario, None).extended
+    workcell = build_workcell(scenario, extended.grid, scenario.collaboration_human,
+                              model=extended, human_first=scenario.collaboration.human_first_placements)
+    for name, diagram in (("station", build_station(scenario).diagram),
+                          ("collaboration", workcell.station.diagram)):
+        path = out / f"{name}.dot"
+        path.write_text(diagram_graphviz(diagram))
+        print(f"wrote {path}")
+        _render_svg(path)
     return 0
+
+
+def _render_svg(dot_file: Path) -> None:
+    import shutil
+    import subprocess
+
+    dot = shutil.which("dot")
+    if dot is None:
+        print("(install graphviz for an SVG rendering: apt-get install graphviz)")
+        return
+    svg = dot_file.with_suffix(".svg")
+    subprocess.run([dot, "-Tsvg", str(dot_file), "-o", str(svg)], check=True)
+    print(f"wrote {svg}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -227,9 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--seconds", type=float, default=0.5,
                       help="simulated seconds to record with --html")
     show.set_defaults(func=_cmd_show)
-    diagram = sub.add_parser("diagram", help="write the station diagram as Graphviz")
+    diagram = sub.add_parser("diagram", help="write the station and collaboration diagrams as Graphviz")
     diagram.add_argument("scenario", help="scenario YAML file")
-    diagram.add_argument("--out", default="diagrams/station.dot", help="the .dot file to write")
+    diagram.add_argument("--out", default="diagrams",
+                         help="folder for station.dot and collaboration.dot (and .svg)")
     diagram.set_defaults(func=_cmd_diagram)
     return parser
 

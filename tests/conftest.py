@@ -1,4 +1,13 @@
+import os
+
 import pytest
+from hypothesis import settings
+
+# In CI the fuzzing is derandomized (a fixed seed per test), so a failure there can be
+# reproduced by running the same test again; elsewhere each run explores new inputs.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 from tcirl_drake.learning.scripted import ScriptedPerson, scripted_demonstrations
 from tcirl_drake.task import AssemblyGrid, WorkingStyle, paper_catalogue

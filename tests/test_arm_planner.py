@@ -10,12 +10,13 @@ from tcirl_drake.task import paper_catalogue
 from tcirl_drake.task.layout import StackPlacement
 
 
-@pytest.fixture(scope="module")
+# A planner per test: its random IK restarts then do not depend on which tests ran before.
+@pytest.fixture
 def planner():
     return ArmPlanner(YUMI_POSE)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def sync(planner):
     q = np.zeros(planner.plant.num_positions())
     for side, arm in (("r", "right"), ("l", "left")):

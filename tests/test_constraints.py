@@ -138,3 +138,47 @@ def test_extension_tie_keeps_only_what_the_tied_clusters_share():
     assert ex.required[0] == {"colour": "red", "shape": "hex"}
     assert ex.required[1] == {}                           # equally near both: nothing shared
     assert ex.ambiguous == [1]
+
+
+# Thresholds with kinds that were placed, so that nothing but the threshold decides.
+BOTH_PLACED = ((0, "rh"), (1, "bs"))
+
+
+@pytest.mark.parametrize("frames, is_pair", [(30, False), (50, True)])
+def test_a_placed_pair_below_a_tenth_of_the_strongest_is_not_evidence(frames, is_pair):
+    # strongest pair 400/1000 = 0.4; the threshold is 0.1 x 0.4 = 0.04 (eq. 10 share)
+    d = _log([("th", "rh")] * 400 + [("ts", "bs")] * frames + [(None, None)] * (600 - frames),
+             placements=BOTH_PLACED)
+    c = learn_object_constraints([d])
+    assert (c.tool_for(BLUE_SQ) == SQ) is is_pair
+    assert c.tool_for(RED_HEX) == HEX
+
+
+@pytest.mark.parametrize("frames, is_pair", [(4, False), (6, True)])
+def test_a_placed_pair_below_half_a_percent_of_the_frames_is_not_evidence(frames, is_pair):
+    # strongest 20/1000 = 0.02 (a tenth of it, 0.002, is below 0.5 %): the share decides
+    d = _log([("th", "rh")] * 20 + [("ts", "bs")] * frames + [(None, None)] * (980 - frames),
+             placements=BOTH_PLACED)
+    c = learn_object_constraints([d])
+    assert (c.tool_for(BLUE_SQ) == SQ) is is_pair
+
+
+@pytest.mark.parametrize("with_square, decided", [(60, False), (100, True)])
+def test_a_kind_held_with_two_tools_is_decided_only_by_twice_the_next(with_square, decided):
+    # the blue square part held 40 frames with the hex tool and 60 or 100 with the square,
+    # both well above the evidence threshold (0.1 x 300/1000)
+    d = _log([("th", "rh")] * 300 + [("ts", "bs")] * with_square + [("th", "bs")] * 40
+             + [(None, None)] * (660 - with_square), placements=BOTH_PLACED)
+    c = learn_object_constraints([d])
+    assert c.tool_for(BLUE_SQ) == (SQ if decided else None)
+
+
+def test_eq13_is_strict_at_one_minus_p_he():
+    # 3 of 4 demonstrations put red at location 0: P = 0.75, exactly 1 - p_he for 0.25
+    logs = [_placements_log(["rh", "bs"])] * 3 + [_placements_log(["bs", "bs"])]
+    at_boundary = learn_location_constraints(logs, p_he=0.25)
+    assert at_boundary.probability[0]["colour"]["red"] == 0.75 == 1.0 - 0.25
+    assert at_boundary.required[0] == {}                            # 0.75 is not > 0.75
+    assert (0, "colour", "red") in [(u.location, u.attribute, u.value) for u in at_boundary.uncertain]
+    above = learn_location_constraints(logs, p_he=0.2500001)
+    assert above.required[0] == {"colour": "red", "shape": "hex"}

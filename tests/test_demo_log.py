@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import pytest
@@ -8,14 +9,17 @@ from tcirl_drake.learning.demo_log import (DemoLogError, read_demonstration_log,
 
 def test_round_trip_keeps_every_sample_and_placement(paper_logs, tmp_path):
     log = paper_logs[0]
+    log = dataclasses.replace(log, samples=[      # with hand positions on every other sample
+        dataclasses.replace(s, left_pos=(0.4, -0.1, round(0.001 * k, 4)), right_pos=(0.4, 0.1, 0.2))
+        if k % 2 else s for k, s in enumerate(log.samples)])
     path = write_demonstration_log(log, tmp_path / "d.jsonl")
     back = read_demonstration_log(path)
     assert back.grid == log.grid and back.rate_hz == log.rate_hz
-    assert [(s.t, s.left, s.right) for s in back.samples] == \
-        [(s.t, s.left, s.right) for s in log.samples]
+    assert back.samples == log.samples            # times, objects and hand positions
+    assert len(back.samples) > 100 and any(s.left_pos for s in log.samples)
     assert back.placements == log.placements
-    assert {o.id: o.kind for o in back.objects} == \
-        {o.id: log.objects[o.id].kind for o in back.objects}
+    assert {o.id: o.kind for o in back.objects} == {o.id: o.kind for o in log.objects}
+    assert len(log.objects) == 33                  # every object of the stock, not only the used
 
 
 def _write(tmp_path, lines, name="bad.jsonl"):

@@ -35,6 +35,7 @@ def test_small_scenario_runs_end_to_end(small_run):
     status, out, report = small_run
     assert status == 0
     collaboration = report["collaboration"]
+    assert collaboration["stopped"] is None
     assert collaboration["counts"] == {"prediction": [2, 2], "pick": [4, 4], "handover": [4, 4]}
     assert collaboration["initial"] == [3, 2] and collaboration["final"] == [3, 2, 1, 0]
     assert [row["prediction"] for row in collaboration["table1"]] == [1, 0]

@@ -43,6 +43,7 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
         return 11 in w.human.placed_by_me(h) and w.human.idle(h) and 11 in w.task_state().placed
 
     timing = run(workcell, done, max_time=60.0)
+    assert timing["failed"] is None
     assert timing["simulated_s"] < 60.0, "the handover did not finish"
     # From the plant's state alone: the part lies in cell 11, the fastener on it.
     plant = workcell.station.plant
@@ -80,6 +81,7 @@ def test_the_fastener_arm_fetches_while_the_part_is_held_out(scenario):
             w.controller.idle(w.controller.GetMyContextFromRoot(w.context))
 
     timing = run(workcell, done, max_time=60.0)
+    assert timing["failed"] is None
     assert timing["simulated_s"] < 60.0, "the handover did not finish"
     started = {o: t for t, o, _ in workcell.controller.started}
     taken = {o: t for t, o, _ in workcell.handovers}
@@ -119,7 +121,8 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
         return len(w.task_state().placed) >= 2 and w.human.idle(h) and w.controller.returned \
             and not any(g.startswith("robot") for g, _ in w.held)
 
-    run(workcell, done, max_time=120.0)
+    timing = run(workcell, done, max_time=120.0)
+    assert timing["failed"] is None and timing["simulated_s"] < 120.0
     state = workcell.task_state()
     assert state.placed[:2] == (11, 10)
     parts = dict(state.parts)

@@ -207,6 +207,19 @@ def test_fuzzed_scenarios_load_or_give_one_clear_error(tmp_path, document):
         assert message.startswith(f"scenario {path}") and "\n" not in message
 
 
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.text(alphabet="[]{}&*!|>:-?,%@`'\"# \n\tab01.", max_size=80))
+def test_fuzzed_yaml_syntax_gives_a_scenario_or_one_clear_error(tmp_path, text):
+    """Text made of YAML's syntax characters: anchors, aliases, tags, flow and block
+    collections, as a hostile or broken file would hold them."""
+    path = tmp_path / "syntax.yaml"
+    path.write_text(text)
+    try:
+        load_scenario(path)
+    except ScenarioError as e:
+        assert str(e).startswith(f"scenario {path}") and "\n" not in str(e), str(e)
+
+
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.binary(max_size=200))
 def test_fuzzed_bytes_as_scenario_or_log_give_one_clear_error(tmp_path, data):
@@ -294,6 +307,6 @@ def test_a_simulated_demonstration_replays_identically():
     for _ in range(2):
         workcell = build_workcell(scenario, AssemblyGrid(2, 2), scenario.teaching.human,
                                   fetch_all=True)
-        run(workcell, lambda w: False, max_time=4.0)
+        assert run(workcell, lambda w: False, max_time=4.0)["failed"] is None
         samples.append(list(workcell.sensor.samples))
     assert len(samples[0]) > 200 and samples[0] == samples[1]

@@ -57,6 +57,42 @@ def test_scenario_errors_name_file_and_field(tmp_path, text, message):
         load_scenario(_scenario(tmp_path, text))
 
 
+@pytest.mark.parametrize("text, message", [
+    ("[" * 3000 + "]" * 3000 + "\n", r"s.yaml: is nested too deeply to be read as YAML"),
+    ("name: a\nname: b\n", r"s.yaml: line 2: the key 'name' is given twice"),
+    ("teaching: &t {human: *t}\n", r"s.yaml: field teaching.human.human: unknown field"),
+    ("name: ../../../tmp/x\n", r"field name: must be a plain name .* not '../../../tmp/x'"),
+    ("name: ..\n", r"field name: must be a plain name"),
+    ("random_seed: -1\n", r"field random_seed: must be a whole number from 0 to 2\^32 - 1, not -1"),
+    ("workcell: {robot_model: 'file:///etc/passwd'}\n",
+     r"field workcell.robot_model: file:///etc/passwd: not a model Drake can load"),
+    ("workcell: {robot_model: '%s'}\n" % (ROOT / "models" / "workspace" / "desk.sdf"),
+     r"field workcell.robot_model: .*desk.sdf: not a YuMi model: it has no joint yumi_joint_1_l"),
+    ("collaboration:\n  grid: {rows: 4, cols: 4}\nworkcell: {parts_per_kind: 7, fasteners_per_type: 17}\n",
+     r"field workcell.parts_per_kind: 7 parts per kind and 17 fasteners per type need 114 stack "
+     r"slots, but only the first 33 of the slot pattern \(rows of 11\) lie in the stack zone"),
+    ("workcell: {stack_zone: [0.0, 0.3, -0.3, 0.3]}\n",
+     r"field workcell.stack_zone: .* overlaps the assembly zone \(x 0.15 to 0.45 m"),
+    ("workcell: {stack_zone: [-0.1, 0.12, -0.7, 0.3]}\n", r"field workcell.stack_zone: .* beyond the desk"),
+])
+def test_hostile_scenarios_end_in_one_sentence(tmp_path, text, message):
+    path = _scenario(tmp_path, text)
+    with pytest.raises(ScenarioError, match=message) as error:
+        load_scenario(path)
+    assert "\n" not in str(error.value) and str(error.value).startswith(f"scenario {path}")
+
+
+def test_a_hostile_scenario_exits_2_without_a_traceback_in_every_command(tmp_path, capsys):
+    path = _scenario(tmp_path, "workcell: {robot_model: 'file:///etc/passwd'}\n")
+    for command in (["run", str(path), "--scripted", "--out", str(tmp_path / "o")],
+                    ["show", str(path), "--html", str(tmp_path / "w.html")],
+                    ["diagram", str(path), "--out", str(tmp_path / "d")]):
+        assert main(command) == 2, command
+        err = capsys.readouterr().err
+        assert err.startswith("tcirl-drake: error: scenario ") and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "d").exists()
+
+
 def test_missing_scenario_file(tmp_path):
     with pytest.raises(ScenarioError, match="no such file"):
         load_scenario(tmp_path / "none.yaml")

@@ -151,11 +151,33 @@ def test_show_writes_a_static_page(tmp_path):
     assert len(text) > 1_000_000 and "meshcat" in text.lower()  # the scene is checked in a browser
 
 
-def test_committed_diagram_is_up_to_date(station):
-    from tcirl_drake.workcell.station import station_graphviz
-    committed = (ROOT / "diagrams" / "station.dot").read_text()
-    assert committed == station_graphviz(station), \
-        "run: tcirl-drake diagram scenarios/paper_4x3.yaml"
+def test_committed_diagrams_are_up_to_date(tmp_path):
+    from tcirl_drake.cli import main
+    assert main(["diagram", str(ROOT / "scenarios" / "paper_4x3.yaml"), "--out", str(tmp_path)]) == 0
+    for name in ("station", "collaboration"):
+        assert (ROOT / "diagrams" / f"{name}.dot").read_text() == (tmp_path / f"{name}.dot").read_text(), \
+            "run: tcirl-drake diagram scenarios/paper_4x3.yaml"
+
+
+def test_the_collaboration_diagram_names_every_system_and_wires_the_loop():
+    from tcirl_drake.runs.main_job import scripted_run
+    from tcirl_drake.workcell.simulation import build_workcell
+    scenario = load_scenario(ROOT / "scenarios" / "small_2x2.yaml")
+    extended = scripted_run(scenario, None).extended
+    workcell = build_workcell(scenario, extended.grid, scenario.collaboration_human, model=extended)
+    diagram = workcell.station.diagram
+    assert diagram.get_name() == "tcirl_collaboration"
+    names = {system.get_name() for system in diagram.GetSystems()}
+    assert {"plant", "scene_graph", "hand_tracking_sensor", "assembly_state_estimator",
+            "tcirl_policy", "dual_arm_controller", "simulated_human"} <= names
+    assert not any(name.startswith("drake/") for name in names), names   # Drake's unnamed default
+    connections = {(source.get_name(), source.get_output_port(int(output)).get_name(),
+                    sink.get_name(), sink.get_input_port(int(input_)).get_name())
+                   for (sink, input_), (source, output) in diagram.connection_map().items()}
+    assert ("tcirl_policy", "command", "dual_arm_controller", "command") in connections
+    assert ("assembly_state_estimator", "task_state", "tcirl_policy", "task_state") in connections
+    assert ("hand_tracking_sensor", "held_objects", "dual_arm_controller", "human_holds") in connections
+    assert ("dual_arm_controller", "desired_state", "plant", "yumi_desired_state") in connections
 
 
 def test_no_lcm_in_the_station(station):

@@ -33,12 +33,13 @@ def clearance(station):
     return checker
 
 
-@pytest.fixture(scope="module")
+# A planner per test: its random IK restarts then do not depend on which tests ran before.
+@pytest.fixture
 def planner():
     return ArmPlanner(YUMI_POSE, seeds=4)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def at_ready(planner):
     q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
     return planner.solve("left", top_down(ready_point("left")), q).q

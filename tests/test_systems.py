@@ -5,6 +5,7 @@ import pytest
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
+from tcirl_drake.learning.assistance import NoAssistance
 from tcirl_drake.learning.model import END, extend_task_model, learn_task_model
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator, TaskState
 from tcirl_drake.systems.hand_tracking import HandTrackingSensor
@@ -160,8 +161,8 @@ def test_policy_replans_from_the_observed_state_and_stock(scene, paper_extended)
             if o.is_part and o.kind.get("colour") == "blue"}
     policy.GetInputPort("body_poses").FixValue(context, _poses(scene, moved=gone))
     command = policy.GetOutputPort("command").Eval(context)
-    if command.prediction >= 6:
-        assert "colour blue" in command.outcome.reason
+    assert command.prediction == first.prediction >= 6        # the lower half is blue
+    assert isinstance(command.outcome, NoAssistance) and "colour blue" in command.outcome.reason
 
 
 def test_estimator_attaches_a_fastener_put_on_later(scene):
@@ -277,3 +278,42 @@ def test_a_motion_through_waypoints_passes_each_without_stopping():
     speeds = np.array([motion.sample(t)[1] for t in np.linspace(0, motion.t1, 2001)])
     assert np.abs(speeds).max() <= 0.5 + 1e-9
     assert straight.via == () and straight.breaks == (0.0, 1.0)
+
+
+def test_simulated_human_alone_fetches_a_fitting_part_and_fastener_with_its_hands(scene):
+    """SimulatedHuman with fixed inputs (no plant): its desired_state drives each hand's
+    slides to the object it fetches, and its grasp output names what each hand holds."""
+    from tcirl_drake.learning.scripted import same_shape_tool
+    from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET, SimulatedHuman
+    from tcirl_drake.task.rules import paper_rules
+    from tcirl_drake.task.style import WorkingStyle
+
+    shoulders = {"left": np.array([0.7, -0.2, 0.3]), "right": np.array([0.7, 0.2, 0.3])}
+    home = np.array([-0.25, 0.0, -0.1] * 2)
+    human = SimulatedHuman(scene, AssemblyGrid(2, 2), PLACEMENT, shoulders, home, _rest(scene),
+                           WorkingStyle("rows", "near_to_far", "right_to_left"), paper_rules(),
+                           same_shape_tool, tool_hand="left", fetch_all=True)
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    human.GetInputPort("body_poses").FixValue(context, _poses(scene))
+    human.GetInputPort("robot_grasp").FixValue(context, (None, None))
+    human.GetInputPort("task_state").FixValue(context, TaskState())
+    desired, grasp = human.GetOutputPort("desired_state"), human.GetOutputPort("grasp")
+    np.testing.assert_allclose(desired.Eval(context), np.concatenate([home, np.zeros(6)]))
+    assert grasp.Eval(context) == (None, None)
+    seen = {}
+    for t in np.arange(0.02, 4.0, 0.02):
+        simulator.AdvanceTo(t)
+        q = desired.Eval(context)[:6]
+        for k, hand in enumerate(("left", "right")):
+            held = grasp.Eval(context)[k]
+            if held is not None and hand not in seen:
+                # at the grasp the palm is commanded to the object's slot, holding it
+                palm = shoulders[hand] + q[3 * k:3 * k + 3]
+                x, y, z = scene.slots[held]
+                np.testing.assert_allclose(palm, np.array([x, y, z + REST]) + HAND_HOLD_OFFSET,
+                                           atol=0.01)
+                seen[hand] = held
+    part, fastener = scene.objects[seen["right"]], scene.objects[seen["left"]]
+    assert part.is_part and part.kind.get("colour") == "blue"      # location 3 is in the lower row
+    assert fastener.is_tool and fastener.kind.type == part.kind.get("shape")

@@ -11,7 +11,8 @@ Line 1, the header::
      "objects": {"part_red_square_1": {"type": "part", "shape": "square", "colour": "red"},
                  "fastener_square_1": {"type": "tool", "tool_type": "square"}, ...}}
 
-``objects`` declares every object the log names: ``type`` is ``part`` or ``tool``; a
+``objects`` declares every object of the workcell (at least every object the log
+names): ``type`` is ``part`` or ``tool``; a
 part's other keys are its attributes (any names, string values); a tool has
 ``tool_type`` and optionally ``colour`` (default white).
 
@@ -100,13 +101,13 @@ def write_demonstration_log(log: DemonstrationLog, path: str | Path) -> Path:
     """Write ``log`` to ``path`` (parent folders are created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    used = {s.left for s in log.samples} | {s.right for s in log.samples} | \
-        {p.part for p in log.placements} | {p.tool for p in log.placements}
     header = {
         "format": FORMAT_NAME, "version": FORMAT_VERSION,
         "grid": {"rows": log.grid.rows, "cols": log.grid.cols},
         "rate_hz": log.rate_hz,
-        "objects": {o.id: _object_entry(o) for o in log.objects if o.id in used},
+        # every object of the workcell, used or not: a kind nobody used is still one the
+        # learner must give a fastener to (by the attribute that decides it)
+        "objects": {o.id: _object_entry(o) for o in log.objects},
     }
     events: list[tuple[float, int, dict[str, Any]]] = []
     for s in log.samples:
@@ -277,6 +278,10 @@ def read_demonstration_log(path: str | Path) -> DemonstrationLog:
             entry = json.loads(line)
         except json.JSONDecodeError as e:
             raise reader.fail(f"is not valid JSON ({e.msg}, column {e.colno})") from None
+        except RecursionError:
+            raise reader.fail("is nested too deeply to be read as JSON") from None
+        except ValueError as e:     # e.g. an integer of more digits than Python converts
+            raise reader.fail(f"is not usable JSON ({str(e).split(':')[0]})") from None
         if log is None:
             grid, rate, objects = _parse_header(reader, entry)
             log = DemonstrationLog(grid, rate, objects, source=str(path))

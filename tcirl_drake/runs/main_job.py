@@ -51,7 +51,8 @@ def learning_settings(scenario: Scenario) -> LearningSettings:
                             IrlSettings(le.irl_l2, le.irl_tolerance, le.irl_max_iterations))
 
 
-def _run_scripted(scenario: Scenario, out: Path):
+def scripted_run(scenario: Scenario, out: Path | None):
+    """The scenario's whole loop without physics (logs written to ``out`` unless None)."""
     from tcirl_drake.learning.scripted import ScriptedPerson
     from tcirl_drake.runs.scripted_run import TrackerFaults, run_scripted
 
@@ -64,13 +65,17 @@ def _run_scripted(scenario: Scenario, out: Path):
     tracker = TrackerFaults(sensor.rate_hz, sensor.dropout_rate, sensor.misidentification_rate)
     workcell = scenario.workcell
     catalogue = workcell.catalogue()
+    return run_scripted(person, scenario.teaching.grid.grid(), scenario.collaboration.grid.grid(),
+                        catalogue, workcell.stack_placement().stock(catalogue), workcell.arm_homes(),
+                        scenario.teaching.demonstrations, learning_settings(scenario),
+                        scenario.collaboration.human_first_placements, out, tracker,
+                        scenario.random_seed, collaborator)
+
+
+def _run_scripted(scenario: Scenario, out: Path):
     print("Teaching phase: scripted demonstrations (no physics) with the scenario's tracker faults")
     started = time.perf_counter()
-    run = run_scripted(person, scenario.teaching.grid.grid(), scenario.collaboration.grid.grid(),
-                       catalogue, workcell.stack_placement().stock(catalogue), workcell.arm_homes(),
-                       scenario.teaching.demonstrations, learning_settings(scenario),
-                       scenario.collaboration.human_first_placements, out, tracker,
-                       scenario.random_seed, collaborator)
+    run = scripted_run(scenario, out)
     for path in run.log_paths:
         print(f"  wrote {path}")
     timing = {"scripted run": f"{time.perf_counter() - started:.3f} s wall"}

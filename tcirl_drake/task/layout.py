@@ -17,6 +17,12 @@ from tcirl_drake.task.stock import Stock, StockItem
 
 Vector3 = tuple[float, float, float]
 
+DESK_SIZE = (1.4, 1.2)     # x, y extent of the desk top (m), centred on the origin
+                           # (models/workspace/make_workspace.py)
+# The stack zone, [x_min, x_max, y_min, y_max] on the desk (m): in front of the robot's
+# feet and short of the assembly zone; the default slots (3 rows of 11) lie inside it.
+STACK_ZONE = (-0.10, 0.12, -0.30, 0.30)
+
 
 @dataclass(frozen=True)
 class GridPlacement:

@@ -13,6 +13,8 @@ annotation objects of the schema, not strings.)
 
 
 import dataclasses
+import functools
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -23,13 +25,15 @@ import yaml
 from tcirl_drake.learning.model import PLANNERS
 from tcirl_drake.models.package import resolve_model_url
 from tcirl_drake.task.grid import AssemblyGrid, GridError
-from tcirl_drake.task.layout import DEFAULT_ARM_HOMES, GridPlacement, StackPlacement
+from tcirl_drake.task.layout import (DEFAULT_ARM_HOMES, DESK_SIZE, STACK_ZONE, GridPlacement,
+                                     StackPlacement)
 from tcirl_drake.task.objects import (PAPER_FASTENERS_PER_TYPE, PAPER_PARTS_PER_KIND,
                                       ObjectCatalogue, paper_catalogue)
 from tcirl_drake.task.rules import AttributeRule, AttributeRules, RuleError
 from tcirl_drake.task.style import StyleError, WorkingStyle
 
 MAX_GRID_LOCATIONS = 100  # 10 x 10, the largest size benchmarks/scale.py measures
+PLAIN_NAME = re.compile(r"[A-Za-z0-9_.-]+")   # a scenario's name names its output folder
 
 
 class ScenarioError(ValueError):
@@ -115,6 +119,7 @@ class WorkcellConfig:
     stack_row_step: list[float] = field(default_factory=lambda: list(StackPlacement().row_step))
     stack_col_step: list[float] = field(default_factory=lambda: list(StackPlacement().col_step))
     stack_slots_per_row: int = StackPlacement().slots_per_row
+    stack_zone: list[float] = field(default_factory=lambda: list(STACK_ZONE))  # x0, x1, y0, y1
     parts_per_kind: int = PAPER_PARTS_PER_KIND
     fasteners_per_type: int = PAPER_FASTENERS_PER_TYPE
     arm_home_left: list[float] = field(default_factory=lambda: list(DEFAULT_ARM_HOMES["left"]))
@@ -159,6 +164,12 @@ class Scenario:
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     visualization: VisualizationConfig = field(default_factory=VisualizationConfig)
     source: str = field(default="<memory>", metadata={"internal": True})
+    # where relative paths in the file (robot_model) are taken from; "" is source's folder
+    relative_to: str = field(default="", metadata={"internal": True})
+
+    @property
+    def folder(self) -> Path:
+        return Path(self.relative_to) if self.relative_to else Path(self.source).parent
 
     @property
     def collaboration_human(self) -> HumanConfig:
@@ -231,41 +242,90 @@ def _distance(a: str, b: str) -> int:
 
 # ---------------------------------------------------------------- loading
 
+class _StrictLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, except that a key given twice in one mapping is an error
+    (PyYAML keeps the last silently, so a second ``name:`` would win unnoticed)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                duplicate = key in seen
+            except TypeError:          # an unhashable key: the base class says so
+                break
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"the key {key!r} is given twice", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def parse_yaml(text: str, what: str):
+    """``text`` as plain YAML data; any way the parser fails is one ScenarioError that
+    names ``what`` (the file) and, where the parser knows it, the line."""
+    try:
+        return yaml.load(text, Loader=_StrictLoader)   # noqa: S506 (a SafeLoader)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}:" if mark else ""
+        problem = getattr(e, "problem", None) or "is not valid YAML"
+        raise ScenarioError(f"{what}:{where} {problem}") from None
+    except RecursionError:
+        raise ScenarioError(f"{what}: is nested too deeply to be read as YAML") from None
+    except Exception as e:  # noqa: BLE001  (whatever else PyYAML raises on hostile input)
+        raise ScenarioError(f"{what}: cannot be read as YAML ({type(e).__name__}: "
+                            f"{str(e).splitlines()[0] if str(e) else 'no detail'})") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read, check and return a scenario; any problem raises ScenarioError."""
-    from pydrake.common.yaml import yaml_load_typed
-
     path = Path(path)
+    text, raw = read_scenario_file(path)
+    return scenario_from_data(raw, str(path), text=text)
+
+
+def read_scenario_file(path: Path, what: str = "scenario") -> tuple[str, object]:
+    """The text of a scenario (or sweep) file and its YAML data, or ScenarioError."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
-        raise ScenarioError(f"scenario {path}: no such file") from None
+        raise ScenarioError(f"{what} {path}: no such file") from None
     except IsADirectoryError:
-        raise ScenarioError(f"scenario {path}: is a folder, not a scenario file") from None
+        raise ScenarioError(f"{what} {path}: is a folder, not a {what} file") from None
     except OSError as e:
-        raise ScenarioError(f"scenario {path}: cannot be read ({e.strerror})") from None
+        raise ScenarioError(f"{what} {path}: cannot be read ({e.strerror})") from None
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         line = data[:e.start].count(b"\n") + 1
-        raise ScenarioError(f"scenario {path}: line {line} is not UTF-8 text") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark else ""
-        problem = getattr(e, "problem", None) or "is not valid YAML"
-        raise ScenarioError(f"scenario {path}:{where}: {problem}") from None
+        raise ScenarioError(f"{what} {path}: line {line} is not UTF-8 text") from None
+    raw = parse_yaml(text, f"{what} {path}")
     if raw is None:
-        raise ScenarioError(f"scenario {path}: the file is empty")
-    problem = _check_shape(raw, Scenario, "")
-    if problem:
-        raise ScenarioError(f"scenario {path}: {problem}")
+        raise ScenarioError(f"{what} {path}: the file is empty")
+    return text, raw
+
+
+def scenario_from_data(raw, source: str, relative_to: Path | None = None,
+                       text: str | None = None) -> Scenario:
+    """A checked Scenario from YAML data (``text``, when given, is that data as written);
+    errors read "scenario SOURCE: ...". Relative paths are taken from ``relative_to``
+    (default: the folder of ``source``)."""
+    from pydrake.common.yaml import yaml_load_typed
+
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=text)
+        problem = _check_shape(raw, Scenario, "")
+    except RecursionError:     # a YAML alias that contains itself
+        problem = "an alias refers to itself"
+    if problem:
+        raise ScenarioError(f"scenario {source}: {problem}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text if text is not None else
+                                   yaml.safe_dump(raw, sort_keys=False))
     except Exception as e:  # the structural check should have caught it; say it plainly
-        raise ScenarioError(f"scenario {path}: {str(e).splitlines()[0]}") from None
-    scenario.source = str(path)
+        raise ScenarioError(f"scenario {source}: {str(e).splitlines()[0]}") from None
+    scenario.source = source
+    scenario.relative_to = str(relative_to) if relative_to is not None else ""
     check_scenario(scenario)
     return scenario
 
@@ -276,6 +336,12 @@ def _fail(scenario: Scenario, field_name: str, message: str) -> ScenarioError:
 
 def check_scenario(s: Scenario) -> None:
     """The checks of meaning; raises ScenarioError naming the field."""
+    if s.name and (not PLAIN_NAME.fullmatch(s.name) or set(s.name) == {"."}):
+        raise _fail(s, "name", f"must be a plain name (letters, digits, '-', '_', '.'), "
+                               f"since it names the output folder, not {s.name!r}")
+    if not 0 <= s.random_seed < 2**32:
+        raise _fail(s, "random_seed", f"must be a whole number from 0 to 2^32 - 1, "
+                                      f"not {s.random_seed}")
     for name, grid_config in (("teaching.grid", s.teaching.grid),
                               ("collaboration.grid", s.collaboration.grid)):
         try:
@@ -319,11 +385,74 @@ def check_scenario(s: Scenario) -> None:
     _check_learning(s)
     _check_sensor(s)
     try:
-        resolve_model_url(s.workcell.robot_model, Path(s.source).parent)
+        model_file = resolve_model_url(s.workcell.robot_model, s.folder)
     except FileNotFoundError as e:
         raise _fail(s, "workcell.robot_model", str(e)) from None
+    problem = _robot_model_problem(model_file, model_file.stat().st_mtime_ns)
+    if problem:
+        raise _fail(s, "workcell.robot_model", f"{s.workcell.robot_model}: {problem}")
+    _check_stack_fits(s)
     if s.simulation.time_step <= 0:
         raise _fail(s, "simulation.time_step", f"must be positive, not {s.simulation.time_step}")
+
+
+@functools.lru_cache(maxsize=16)
+def _robot_model_problem(path: Path, mtime_ns: int) -> str | None:
+    """Why Drake's parser cannot load ``path`` as the YuMi the station drives, or None.
+    (Cached by file and modification time: a sweep checks the same file many times.)"""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from tcirl_drake.models.package import add_model_package
+    from tcirl_drake.models.yumi import ARM_JOINTS, ARM_SIDE
+
+    plant = MultibodyPlant(0.0)
+    parser = Parser(plant)
+    add_model_package(parser)
+    try:
+        parser.AddModels(str(path))
+    except Exception as e:  # noqa: BLE001  (Drake's parser raises RuntimeError and others)
+        first = next((line for line in str(e).splitlines() if line.strip()), type(e).__name__)
+        return f"not a model Drake can load ({first[:200]})"
+    needed = [f"yumi_joint_{n}_{side}" for side in ARM_SIDE.values() for n in ARM_JOINTS] + \
+             [f"gripper_{side}_{j}" for side in ARM_SIDE.values() for j in ("joint", "joint_m")]
+    missing = [name for name in needed if not plant.HasJointNamed(name)]
+    if missing:
+        return (f"not a YuMi model: it has no joint {missing[0]}"
+                + (f" (nor {len(missing) - 1} more of the YuMi's)" if len(missing) > 1 else ""))
+    return None
+
+
+def _check_stack_fits(s: Scenario) -> None:
+    """Every object's slot lies in the stack zone, which lies on the desk and clear of the
+    assembly zone: slots that ran on across the desk would put stock in grid cells, and
+    the estimator would count them as placed."""
+    w = s.workcell
+    x0, x1, y0, y1 = w.stack_zone
+    if not (x0 < x1 and y0 < y1):
+        raise _fail(s, "workcell.stack_zone", f"must be [x_min, x_max, y_min, y_max] with "
+                                              f"each minimum below its maximum, not {w.stack_zone}")
+    dx, dy = DESK_SIZE[0] / 2, DESK_SIZE[1] / 2
+    if x0 < -dx or x1 > dx or y0 < -dy or y1 > dy:
+        raise _fail(s, "workcell.stack_zone", f"{w.stack_zone} reaches beyond the desk "
+                                              f"(x and y within +-{dx:.2f} m and +-{dy:.2f} m)")
+    (ax, ay, _), (zx, zy) = w.grid_centre, w.assembly_zone_size
+    if x0 < ax + zx / 2 and ax - zx / 2 < x1 and y0 < ay + zy / 2 and ay - zy / 2 < y1:
+        raise _fail(s, "workcell.stack_zone", f"{w.stack_zone} overlaps the assembly zone "
+                                              f"(x {ax - zx / 2:.2f} to {ax + zx / 2:.2f} m, "
+                                              f"y {ay - zy / 2:.2f} to {ay + zy / 2:.2f} m)")
+    if w.stack_slots_per_row < 1:
+        raise _fail(s, "workcell.stack_slots_per_row", f"must be at least 1, not "
+                                                       f"{w.stack_slots_per_row}")
+    placement, needed = w.stack_placement(), len(w.catalogue())
+    inside = lambda k: x0 <= placement.slot(k)[0] <= x1 and y0 <= placement.slot(k)[1] <= y1  # noqa: E731
+    fitting = next((k for k in range(needed) if not inside(k)), needed)
+    if fitting < needed:
+        raise _fail(s, "workcell.parts_per_kind",
+                    f"{w.parts_per_kind} parts per kind and {w.fasteners_per_type} fasteners "
+                    f"per type need {needed} stack slots, but only the first {fitting} of the "
+                    f"slot pattern (rows of {w.stack_slots_per_row}) lie in the stack zone "
+                    f"{w.stack_zone}")
 
 
 def _check_stock_fills(s: Scenario, name: str, rules: AttributeRules, grid: AssemblyGrid) -> None:

@@ -72,19 +72,19 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         scene = SceneIndex.of(plant, station.stock)
         rest = {item.id: resting_height(item.info) for item in station.stock}
         sensor_config = scenario.sensor
-        sensor = builder.AddSystem(HandTrackingSensor(
+        sensor = builder.AddNamedSystem("hand_tracking_sensor", HandTrackingSensor(
             scene, sensor_config.rate_hz, sensor_config.position_noise_m,
             sensor_config.dropout_rate, sensor_config.misidentification_rate, seed, rest))
-        estimator = builder.AddSystem(AssemblyStateEstimator(
+        estimator = builder.AddNamedSystem("assembly_state_estimator", AssemblyStateEstimator(
             scene, grid, scenario.workcell.grid_placement(), rest))
         planner = ArmPlanner(YUMI_POSE, seed=seed)
         clearance = SweptClearance(YUMI_POSE, scene, {
             o: grasp_offset("robot_left", info) for o, info in scene.objects.items()})
-        controller = builder.AddSystem(DualArmController(
+        controller = builder.AddNamedSystem("dual_arm_controller", DualArmController(
             plant, planner, {k: GRASP_TCP_HEIGHT for k in rest}, clearance=clearance))
         shoulders = hand_origins(plant)
         home = np.array([HAND_HOME[a] for _ in HANDS for a in ("x", "y", "z")])
-        person = builder.AddSystem(SimulatedHuman(
+        person = builder.AddNamedSystem("simulated_human", SimulatedHuman(
             scene, grid, scenario.workcell.grid_placement(), shoulders, home, rest,
             human.style(), human.attribute_rules(), same_shape_tool, human.tool_hand,
             fetch_all=fetch_all, human_first=human_first, variety=variety,
@@ -95,13 +95,13 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
             builder.Connect(poses, system.GetInputPort("body_poses"))
         policy = None
         if model is not None:
-            policy = builder.AddSystem(TcirlPolicy(model, scene, scenario.workcell.arm_homes(),
+            policy = builder.AddNamedSystem("tcirl_policy", TcirlPolicy(model, scene, scenario.workcell.arm_homes(),
                                                    human_first))
             builder.Connect(poses, policy.GetInputPort("body_poses"))
             builder.Connect(estimator.GetOutputPort("task_state"), policy.GetInputPort("task_state"))
             command = policy.GetOutputPort("command")
         else:
-            source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(
+            source = builder.AddNamedSystem("fixed_command", ConstantValueSource(AbstractValue.Make(
                 fixed_command or PolicyCommand((), None))))
             command = source.get_output_port()
         builder.Connect(command, controller.GetInputPort("command"))
@@ -118,6 +118,7 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
     station = build_station(scenario, meshcat=meshcat, grid=grid, add_systems=add_systems,
                             publish_period=publish_period)
     _check_hand_actuators(station)
+    station.diagram.set_name("tcirl_collaboration" if parts["policy"] else "tcirl_workcell")
     workcell = Workcell(station, **parts)
     workcell.simulator = Simulator(station.diagram, station.create_context())
     return workcell

@@ -230,7 +230,7 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
     workcell = scenario.workcell
     catalogue = workcell.catalogue()
     stock = workcell.stack_placement().stock(catalogue)
-    robot_url = model_file_url(workcell.robot_model, Path(scenario.source).parent)
+    robot_url = model_file_url(workcell.robot_model, scenario.folder)
     ProcessModelDirectives(directives(stock, robot_url), plant, parser)
     _register_grid_cells(plant, scenario, grid)
     constraints = _add_grasp_constraints(plant, stock)
@@ -243,8 +243,10 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
               for item in stock}
     station = Station(None, plant, scene_graph, meshcat, stock, grid, bodies, constraints)
     if add_systems is None:
-        for model in (plant.GetModelInstanceByName("yumi"), plant.GetModelInstanceByName("human")):
-            source = builder.AddSystem(ConstantVectorSource(default_desired_state(plant, model)))
+        for name in ("yumi", "human"):
+            model = plant.GetModelInstanceByName(name)
+            source = builder.AddNamedSystem(f"{name}_default_desired_state",
+                                            ConstantVectorSource(default_desired_state(plant, model)))
             builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(model))
     else:
         add_systems(builder, station)
@@ -266,8 +268,13 @@ def frame_workcell(meshcat) -> None:
 
 
 def station_graphviz(station: Station) -> str:
-    """The station diagram in Graphviz, with Drake's system ids renumbered in order of
-    appearance and the edges sorted, so the text is the same in every process."""
+    """The station's diagram in Graphviz (see ``diagram_graphviz``)."""
+    return diagram_graphviz(station.diagram)
+
+
+def diagram_graphviz(diagram: Diagram) -> str:
+    """A diagram in Graphviz, with Drake's system ids renumbered in order of appearance
+    and the edges sorted, so the text is the same in every process."""
     import re
 
     numbers: dict[str, str] = {}
@@ -275,7 +282,7 @@ def station_graphviz(station: Station) -> str:
     def renumber(match: re.Match) -> str:
         return match.group(1) + numbers.setdefault(match.group(2), str(len(numbers)))
 
-    text = station.diagram.GetGraphvizString(max_depth=1)
+    text = diagram.GetGraphvizString(max_depth=1)
     lines = re.sub(r"\b(_|cluster|s)(\d+)", renumber, text).splitlines()
     edges = [k for k, line in enumerate(lines) if " -> " in line]
     for k, line in zip(edges, sorted(lines[k] for k in edges)):
