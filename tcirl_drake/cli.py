@@ -13,24 +13,15 @@ import sys
 import time
 from pathlib import Path
 
-from tcirl_drake.learning.constraints import ConstraintError
-from tcirl_drake.learning.demo_log import DemoLogError, read_demonstration_logs
-from tcirl_drake.learning.maxent_irl import IrlError
-from tcirl_drake.learning.mdp import MdpTooLarge
+from tcirl_drake.learning.demo_log import read_demonstration_logs
 from tcirl_drake.learning.model import (PLANNERS, LearningSettings, extend_task_model,
                                         learn_task_model)
 from tcirl_drake.learning.planning import END
-from tcirl_drake.runs.main_job import run_scenario
+from tcirl_drake.runs.main_job import USER_ERRORS, broke_off, run_scenario
 from tcirl_drake.runs.report import (constraints_text, extension_text, plain, run_report_json,
                                 run_report_text)
-from tcirl_drake.workcell.scenario import ScenarioError, load_scenario
-from tcirl_drake.task.grid import AssemblyGrid, GridError
-from tcirl_drake.task.rules import RuleError
-from tcirl_drake.task.stock import StockError
-from tcirl_drake.task.style import StyleError
-
-USER_ERRORS = (ScenarioError, DemoLogError, ConstraintError, IrlError, GridError, MdpTooLarge,
-               StyleError, RuleError, StockError)
+from tcirl_drake.workcell.scenario import load_scenario
+from tcirl_drake.task.grid import AssemblyGrid
 
 
 SIMULATION_FAILED = 3   # exit status: the report was written, but the simulation broke off
@@ -60,35 +51,66 @@ def _cmd_run(args) -> int:
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
         print(f"Report written to {args.json}")
     record = result.record
-    if _broke_off(record.stopped_reason):
+    if broke_off(record.stopped_reason):
         print(f"tcirl-drake: error: the run is incomplete: {record.stopped_reason}", file=sys.stderr)
         return SIMULATION_FAILED
     return 0
 
 
-def _broke_off(reason: str | None) -> bool:
-    """The simulation itself failed or stalled (not a clean end such as an empty stock)."""
-    return bool(reason) and reason.startswith(("the simulation failed", "the simulation stalled"))
-
-
 def _cmd_table3(args) -> int:
-    from tcirl_drake.runs.table3 import run_suite, table3_text
+    from tcirl_drake.runs.sweep import dask_client, progress_bar, run_sweep
+    from tcirl_drake.runs.table3 import suite_rows, suite_sweep, table3_text
 
     sizes = [AssemblyGrid.parse(size) for size in args.sizes.split(",")]
+    sweep = suite_sweep(Path(args.folder), sizes, args.scripted)
     mode = "scripted (no physics)" if args.scripted else "simulated in Drake"
-    print(f"Table III suite from {args.folder}/, {mode}, on {', '.join(map(str, sizes))}")
-    started = time.perf_counter()
-    rows = run_suite(Path(args.folder), sizes, args.scripted, Path(args.out),
-                     lambda text: print(text, flush=True))
+    print(f"Table III suite from {args.folder}/, {mode}, on {', '.join(map(str, sizes))}: "
+          f"{len(sweep.variants)} runs")
+    with dask_client(args.scheduler, args.workers) as client:
+        result = run_sweep(sweep, Path(args.out), client, progress_bar())
+    rows = suite_rows(result)
     print()
     print(table3_text(rows, sizes))
-    print(f"Wall time in all: {time.perf_counter() - started:.1f} s")
+    print(f"Wall time in all: {result.wall_s:.1f} s ({result.skipped} runs already done in {args.out})")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(plain([vars(r) for r in rows]), indent=2) + "\n")
         print(f"Report written to {args.json}")
-    if any(_broke_off(reason) for row in rows for reason in row.stopped.values()):
-        print("tcirl-drake: error: some runs of the suite broke off (listed above)", file=sys.stderr)
+    return _sweep_status(result)
+
+
+def _cmd_sweep(args) -> int:
+    from tcirl_drake.runs.sweep import (dask_client, load_sweep, parse_axis_override,
+                                        progress_bar, run_sweep, summary_text, write_results)
+
+    overrides = dict(parse_axis_override(text) for text in args.set or [])
+    sweep = load_sweep(args.sweep, overrides)
+    out = Path(args.out) if args.out else Path("out") / "sweeps" / Path(args.sweep).stem
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else "a local Dask cluster"
+    print(f"Sweep {args.sweep}: {len(sweep.variants)} runs (varying "
+          f"{', '.join(sweep.varied) or 'nothing'}) on {where}; output in {out}/")
+    with dask_client(args.scheduler, args.workers) as client:
+        result = run_sweep(sweep, out, client, progress_bar())
+    files = write_results(result, out)
+    print()
+    print(summary_text(result))
+    if sweep.report == "table3":
+        from tcirl_drake.runs.table3 import suite_rows, table3_text
+        rows = suite_rows(result)
+        sizes = list(dict.fromkeys(AssemblyGrid.parse(size) for r in rows for size in r.stopped))
+        print()
+        print(table3_text(rows, sizes))
+    print(f"Wall time: {result.wall_s:.1f} s")
+    for path in files:
+        print(f"Wrote {path}")
+    return _sweep_status(result)
+
+
+def _sweep_status(result) -> int:
+    incomplete = [row for row in result.rows if row["status"] not in ("ok", "stopped")]
+    if incomplete:
+        print(f"tcirl-drake: error: {len(incomplete)} of {len(result.rows)} runs did not "
+              f"complete (first: {incomplete[0]['run']}: {incomplete[0]['reason']})", file=sys.stderr)
         return SIMULATION_FAILED
     return 0
 
@@ -204,6 +226,13 @@ def _render_svg(dot_file: Path) -> None:
     print(f"wrote {svg}")
 
 
+def _dask_arguments(parser) -> None:
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="an existing Dask scheduler (default: a local cluster)")
+    parser.add_argument("--workers", type=int,
+                        help="worker processes of the local cluster (default: one per core)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tcirl-drake", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -228,10 +257,18 @@ def build_parser() -> argparse.ArgumentParser:
     table3.add_argument("folder", nargs="?", default="scenarios/table3",
                         help="folder of scenario files, one per process and hand preference")
     table3.add_argument("--sizes", default="2x5,4x3", help="collaboration sizes (HxW, comma-separated)")
-    table3.add_argument("--scripted", action="store_true", help="no physics (seconds, not hours)")
+    table3.add_argument("--scripted", action="store_true", help="no physics (seconds, not minutes)")
     table3.add_argument("--out", default="out/table3", help="output folder of the runs")
     table3.add_argument("--json", help="also write the rows as JSON to this file")
+    _dask_arguments(table3)
     table3.set_defaults(func=_cmd_table3)
+    sweep = sub.add_parser("sweep", help="run many variants of a scenario on Dask")
+    sweep.add_argument("sweep", help="sweep YAML file (see scenarios/sweeps/README.md)")
+    sweep.add_argument("--out", help="output folder (default out/sweeps/<sweep name>)")
+    sweep.add_argument("--set", action="append", metavar="FIELD=VALUES",
+                       help="replace or add an axis, e.g. random_seed=[0,1,2] (repeatable)")
+    _dask_arguments(sweep)
+    sweep.set_defaults(func=_cmd_sweep)
     show = sub.add_parser("show", help="serve the scenario's workcell in Meshcat")
     show.add_argument("scenario", help="scenario YAML file")
     show.add_argument("--html", help="write a self-contained static page instead of serving")

@@ -12,12 +12,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tcirl_drake.learning.demo_log import read_demonstration_logs
+from tcirl_drake.learning.constraints import ConstraintError
+from tcirl_drake.learning.demo_log import DemoLogError, read_demonstration_logs
+from tcirl_drake.learning.maxent_irl import IrlError
+from tcirl_drake.learning.mdp import MdpTooLarge
 from tcirl_drake.learning.maxent_irl import IrlSettings
 from tcirl_drake.learning.model import (ExtendedTaskModel, LearningSettings, TaskModel,
                                         extend_task_model, learn_task_model)
 from tcirl_drake.runs.plots import plot_plan, plot_timeline
-from tcirl_drake.workcell.scenario import Scenario
+from tcirl_drake.task.grid import GridError
+from tcirl_drake.task.rules import RuleError
+from tcirl_drake.task.stock import StockError
+from tcirl_drake.task.style import StyleError
+from tcirl_drake.workcell.scenario import Scenario, ScenarioError
+
+# The mistakes a user can make (a bad scenario or log, an impossible grid, demonstrations
+# that teach nothing): each ends a run in one sentence, never a traceback.
+USER_ERRORS = (ScenarioError, DemoLogError, ConstraintError, IrlError, GridError, MdpTooLarge,
+               StyleError, RuleError, StockError)
+
+
+def broke_off(reason: str | None) -> bool:
+    """The simulation itself failed or stalled (not a clean end such as an empty stock)."""
+    return bool(reason) and reason.startswith(("the simulation failed", "the simulation stalled"))
 from tcirl_drake.runs.scripted_run import CollaborationRecord
 
 
@@ -33,13 +50,15 @@ class RunResult:
 
 
 def run_scenario(scenario: Scenario, out: Path, scripted: bool = False,
-                 meshcat: bool = True) -> RunResult:
+                 meshcat: bool = True, plots: bool = True) -> RunResult:
+    """One run; ``plots=False`` leaves out plan.png (a sweep of a thousand scripted runs
+    would spend most of its time drawing them)."""
     out.mkdir(parents=True, exist_ok=True)
     if scripted:
         result = RunResult(*_run_scripted(scenario, out))
     else:
         result = RunResult(*_run_simulated(scenario, out, meshcat))
-    if result.record.initial:
+    if plots and result.record.initial:
         result.files.insert(0, plot_plan(result.extended, list(result.record.initial),
                                          out / "plan.png"))
     return result

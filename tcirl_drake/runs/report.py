@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -182,3 +184,11 @@ def _plain(value):
 def plain(value):
     """``value`` with numpy scalars and tuples made JSON-friendly."""
     return _plain(value)
+
+
+def write_run_report(out: Path, source: str, mode: str, result, elapsed_s: float) -> None:
+    """A run's own report beside its logs (``report.txt``, ``report.json``), so a lost
+    pick can be looked into later without a re-run."""
+    (out / "report.txt").write_text(f"{source}\n\n{run_report_text(result, elapsed_s)}\n")
+    (out / "report.json").write_text(
+        json.dumps(run_report_json(source, mode, result, elapsed_s), indent=2) + "\n")

@@ -57,16 +57,26 @@ def paper_run(seed: int, dropout: float = 0.0, misidentification: float = 0.0,
 
 
 def judge(run: ScriptedRun) -> Verdict:
-    model, grid = run.model, AssemblyGrid(4, 3)
+    """The paper's case judged against what its person meant (Sec. V-B)."""
+    return judge_model(run.model, PAPER_PERSON, AssemblyGrid(4, 3), 2, run.record.counts())
+
+
+def judge_model(model, person: ScriptedPerson, grid: AssemblyGrid, first: int,
+                counts: dict[str, tuple[int, int]]) -> Verdict:
+    """A learned model against the intent of the ``person`` who taught it: every part kind
+    gets the fastener that fits it, each demonstrated location the attributes the person's
+    rules require there, every pair the person's hands, and on ``grid``, after the
+    person's own ``first`` placements, the plan is the rest of the person's order."""
     c_obj = not model.c_obj.unknown and all(
-        (tool := model.c_obj.tool_for(kind)) is not None and tool.type == kind.get("shape")
+        (tool := model.c_obj.tool_for(kind)) is not None and person.fits(kind, tool)
         for kind in model.c_obj.part_kinds)
-    c_loc = model.c_loc.required == [{"colour": "red"}, {"colour": "red"},
-                                     {"colour": "blue"}, {"colour": "blue"}]
-    c_hand = all(model.c_hand.hands_for(kind, model.c_obj.tool_for(kind)) == ("right", "left")
+    demo = model.demo_grid
+    c_loc = model.c_loc.required == [person.rules.required(demo, k) for k in range(demo.n)]
+    c_hand = all(model.c_hand.hands_for(kind, model.c_obj.tool_for(kind))
+                 == (person.part_hand, person.tool_hand)
                  for kind in model.c_obj.part_kinds if model.c_obj.tool_for(kind) is not None)
-    plan = extend_task_model(model, grid).planner.rollout([11, 10])
-    counts = run.record.counts()
-    return Verdict(c_obj, c_loc, c_hand, plan == TABLE_1_PLAN,
+    order = person.style.placement_order(grid)
+    plan = extend_task_model(model, grid).planner.rollout(order[:first])
+    return Verdict(c_obj, c_loc, c_hand, plan == order[first:],
                    len(model.c_loc.uncertain) + len(model.c_obj.unknown) + len(model.c_hand.uncertain),
                    sum(c for c, _ in counts.values()), sum(t for _, t in counts.values()))

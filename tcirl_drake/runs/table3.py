@@ -5,24 +5,21 @@ evaluated on each collaboration size, with the paper's counts and an accuracy co
 
 Each scenario file of the folder is one row pair of the paper's table (its name ends in
 the hand preference, ``_L`` or ``_R``); its collaboration grid is replaced by each size.
-Each run writes its logs and its own report (``report.txt``, ``report.json``: Table I,
-what went wrong, what the arms could not do) into ``OUT/<scenario>_<size>/``.
+The suite is a sweep (``scenarios/sweeps/table3.yaml`` is the same one as a file), so its
+runs go to Dask workers, and each writes its logs and its own report (``report.txt``,
+``report.json``: Table I, what went wrong, what the arms could not do) into
+``OUT/runs/<scenario>_<size>-<hash>/``; a suite started again skips the runs it has.
 """
 
 from __future__ import annotations
 
-import copy
-import json
 import re
-import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
-from tcirl_drake.runs.main_job import run_scenario
-from tcirl_drake.runs.report import run_report_json, run_report_text
-from tcirl_drake.workcell.scenario import ScenarioError, check_scenario, load_scenario
+from tcirl_drake.runs.sweep import Sweep, SweepResult, sweep_from_data
 from tcirl_drake.task.grid import AssemblyGrid
+from tcirl_drake.workcell.scenario import ScenarioError
 
 COUNTS = ("prediction", "pick", "handover")
 
@@ -50,38 +47,32 @@ def scenario_files(folder: Path) -> list[Path]:
     return files
 
 
-def run_suite(folder: Path, sizes: list[AssemblyGrid], scripted: bool, out_root: Path,
-              say: Callable[[str], None]) -> list[SuiteRow]:
-    rows = []
-    for path in scenario_files(folder):
-        base = load_scenario(path)
-        match = re.search(r"(\d+)_([LR])$", path.stem)
-        process, hand = (match.group(1), match.group(2)) if match else (path.stem, "?")
-        counts, stopped, started = {}, {}, time.perf_counter()
-        for grid in sizes:
-            scenario = copy.deepcopy(base)
-            scenario.collaboration.grid.rows, scenario.collaboration.grid.cols = grid.rows, grid.cols
-            check_scenario(scenario)      # the new size must fit the zone and the stock
-            say(f"{path.name} on {grid}:")
-            out, run_started = out_root / f"{path.stem}_{grid}", time.perf_counter()
-            result = run_scenario(scenario, out, scripted=scripted, meshcat=False)
-            _write_report(out, f"{path} on {grid}", "scripted" if scripted else "simulated",
-                          result, time.perf_counter() - run_started)
-            counts[str(grid)] = suite_counts(result.record.counts(), result.record.stopped_reason,
-                                             grid.n - scenario.collaboration.human_first_placements)
-            stopped[str(grid)] = result.record.stopped_reason
-            say("  " + ", ".join(f"{k}s {c}/{t}" for k, (c, t) in counts[str(grid)].items())
-                + (f"; stopped: {stopped[str(grid)]}" if stopped[str(grid)] else ""))
-        rows.append(SuiteRow(path.name, process, hand, counts, stopped,
-                             time.perf_counter() - started))
-    return rows
+def suite_sweep(folder: Path, sizes: list[AssemblyGrid], scripted: bool) -> Sweep:
+    """The suite as a sweep: every scenario file of ``folder`` on every size (what
+    scenarios/sweeps/table3.yaml says for the shipped folder and sizes)."""
+    raw = {"mode": "scripted" if scripted else "simulated", "report": "table3",
+           "axes": {"scenario": [p.name for p in scenario_files(folder)],
+                    "collaboration.grid": [{"rows": g.rows, "cols": g.cols} for g in sizes]}}
+    return sweep_from_data(raw, folder / "table3")
 
 
-def _write_report(out: Path, source: str, mode: str, result, elapsed_s: float) -> None:
-    """Each run's own report beside its logs, so a lost pick can be looked into later."""
-    (out / "report.txt").write_text(f"{source}\n\n{run_report_text(result, elapsed_s)}\n")
-    (out / "report.json").write_text(
-        json.dumps(run_report_json(source, mode, result, elapsed_s), indent=2) + "\n")
+def suite_rows(result: SweepResult) -> list[SuiteRow]:
+    """One row per scenario file (process x hand) of a sweep that varies ``scenario``
+    and ``collaboration.grid``, with each size's counts."""
+    rows: dict[str, SuiteRow] = {}
+    for variant, run in zip(result.sweep.variants, result.rows):
+        name = Path(variant.fields.get("scenario", "base.yaml")).name
+        match = re.search(r"(\d+)_([LR])$", Path(name).stem)
+        process, hand = (match.group(1), match.group(2)) if match else (Path(name).stem, "?")
+        row = rows.setdefault(name, SuiteRow(name, process, hand, {}, {}, 0.0))
+        grid = variant.fields.get("collaboration.grid") or variant.data["collaboration"]["grid"]
+        size = str(AssemblyGrid(grid["rows"], grid["cols"]))
+        if run["predictions_total"] != "":
+            row.counts[size] = {k: (int(run[f"{k}s_correct"]), int(run[f"{k}s_total"]))
+                                for k in COUNTS}
+        row.stopped[size] = run["reason"] or None
+        row.wall_s += float(run["wall_s"] or 0.0)
+    return list(rows.values())
 
 
 def suite_counts(counts: dict[str, tuple[int, int]], stopped: str | None, steps: int
