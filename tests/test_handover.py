@@ -42,9 +42,26 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
         h = w.human.GetMyContextFromRoot(w.context)
         return 11 in w.human.placed_by_me(h) and w.human.idle(h) and 11 in w.task_state().placed
 
-    timing = run(workcell, done, max_time=60.0)
+    ports = []     # (handling, grasp) of the controller whenever they change
+
+    def watch(w):
+        c = w.controller.GetMyContextFromRoot(w.context)
+        now = (w.controller.GetOutputPort("handling").Eval(c), w.controller.GetOutputPort("grasp").Eval(c))
+        if not ports or ports[-1] != now:
+            ports.append(now)
+
+    timing = run(workcell, done, max_time=60.0, progress=watch)
     assert timing["failed"] is None
     assert timing["simulated_s"] < 60.0, "the handover did not finish"
+    # The right arm is after the part before it grasps it, and after nothing once it has let go
+    # (what the safety monitor lets that gripper touch); then the same for the fastener.
+    assert ports[0] == ((None, "part_blue_square_1"), (None, None))
+    assert ports.index(((None, "part_blue_square_1"), (None, None))) < \
+        ports.index(((None, "part_blue_square_1"), (None, "part_blue_square_1")))
+    assert ports[-1] == ((None, None), (None, None))
+    # The monitor measured the run in the plant; whatever it found names bodies and times.
+    for v in workcell.violations():
+        assert v.kind in ("clearance", "speed") and 0.0 <= v.start <= v.end <= timing["simulated_s"]
     # From the plant's state alone: the part lies in cell 11, the fastener on it.
     plant = workcell.station.plant
     context = plant.GetMyContextFromRoot(workcell.context)

@@ -47,6 +47,7 @@ class RunResult:
     timing: dict[str, Any]
     files: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)    # what the arms could not do, in words
+    safety: list | None = None    # the safety monitor's violations (None: not simulated)
 
 
 def run_scenario(scenario: Scenario, out: Path, scripted: bool = False,
@@ -137,7 +138,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
                      f"{t.real_time_factor:.2f}"
               for phase, t in (("teaching", teaching), ("collaboration", collaboration))}
     timing["learning"] = f"{learn_s * 1e3:.0f} ms"
-    return model, extended, record, paths, timing, files, notes
+    return model, extended, record, paths, timing, files, notes, list(workcell.violations())
 
 
 def arm_paths_text(controller) -> str:

@@ -118,6 +118,27 @@ def counts_text(counts: dict[str, tuple[int, int]]) -> str:
             + f"  accuracy {accuracy:.0f}%")
 
 
+SAFETY_LINES = 12      # violations listed one by one in the text report (all in the JSON)
+
+
+def safety_text(violations) -> str:
+    """The safety monitor's record in words: what it measured in the plant, every step."""
+    from tcirl_drake.systems.safety_monitor import MIN_CLEARANCE, NEAR_HAND, NEAR_HAND_SPEED
+    head = (f"Safety (measured in the plant every step: {MIN_CLEARANCE * 1e3:.0f} mm between "
+            f"the robot and what it is not handling, between the arms and to the person's "
+            f"hands; TCP at most {NEAR_HAND_SPEED:.2f} m/s within {NEAR_HAND:.1f} m of a hand): ")
+    if not violations:
+        return head + "no violation"
+    kinds = {}
+    for v in violations:
+        kinds[v.kind] = kinds.get(v.kind, 0) + 1
+    lines = [head + ", ".join(f"{n} {kind} violation{'s' * (n > 1)}" for kind, n in sorted(kinds.items()))]
+    lines += [f"  {v.describe()}" for v in violations[:SAFETY_LINES]]
+    if len(violations) > SAFETY_LINES:
+        lines.append(f"  ... and {len(violations) - SAFETY_LINES} more (all in the JSON report)")
+    return "\n".join(lines)
+
+
 def run_report_text(result, elapsed_s: float) -> str:
     """The readable report of one run (``main_job.RunResult``): learned constraints,
     extension, Table I, Table III counts, timing and the files written."""
@@ -130,6 +151,8 @@ def run_report_text(result, elapsed_s: float) -> str:
         lines.append(f"Stopped: {record.stopped_reason}")
     lines += ["", "Table III counts: " + counts_text(record.counts())]
     lines += [f"Arms: {note}" for note in result.notes]
+    if result.safety is not None:
+        lines.append(safety_text(result.safety))
     lines += [f"Timing, {phase}: {t}" for phase, t in result.timing.items()]
     lines.append(f"Wall time in all: {elapsed_s:.1f} s")
     lines += [f"Wrote {path}" for path in result.files]
@@ -147,6 +170,9 @@ def run_report_json(source: str, mode: str, result, elapsed_s: float) -> dict[st
                           "stopped": record.stopped_reason,
                           "counts": {k: list(v) for k, v in record.counts().items()}},
         "arms": list(result.notes),
+        "safety": None if result.safety is None else [
+            {"kind": v.kind, "what": v.what, "start_s": v.start, "end_s": v.end,
+             "worst": v.worst, "limit": v.limit} for v in result.safety],
         "demonstration_logs": [str(p) for p in result.log_paths],
         "files": [str(p) for p in result.files],
         "timing": result.timing, "wall_s": elapsed_s})

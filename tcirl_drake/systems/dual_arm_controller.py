@@ -133,6 +133,8 @@ class ControllerState(Immutable):
     fingers: tuple[float, float] = (FINGERS_OPEN, FINGERS_OPEN)
     q: np.ndarray | None = None                    # current target (planner order)
     offers: tuple[Offer | None, Offer | None] = (None, None)
+    # the object each arm is after, from its first move of a delivery until it lets go
+    targets: tuple[str | None, str | None] = (None, None)
 
 
 class PathNote(NamedTuple):
@@ -251,6 +253,14 @@ class DualArmController(LeafSystem):
                                      lambda c, o: o.SetFromVector(c.get_discrete_state_vector().value()))
         self.DeclareAbstractOutputPort("grasp", lambda: AbstractValue.Make((None, None)),
                                        lambda c, o: o.set_value(c.get_abstract_state(self._state).get_value().held))
+        self.DeclareAbstractOutputPort("handling", lambda: AbstractValue.Make((None, None)),
+                                       lambda c, o: o.set_value(self._handling(c)))
+
+    def _handling(self, context) -> tuple[str | None, str | None]:
+        """The object each arm is fetching, holding or letting go of: the one its gripper
+        may touch."""
+        s: ControllerState = context.get_abstract_state(self._state).get_value()
+        return tuple(target or held for target, held in zip(s.targets, s.held))
 
     def idle(self, context) -> bool:
         """No delivery under way (and nothing being put back)."""
@@ -648,8 +658,10 @@ class DualArmController(LeafSystem):
             self.tight += plan.tight
             steps += plan.steps
             q = plan.q
+        targets = tuple(target if held is not None or offer is not None else None
+                        for target, held, offer in zip(s.targets, s.held, offers))
         return replace(s, steps=tuple(steps), index=0, motion=None, returning=True,
-                       offers=tuple(offers))
+                       offers=tuple(offers), targets=targets)
 
     def _at_ready(self, q: np.ndarray, arm: str) -> bool:
         return bool(np.linalg.norm(self._planner.tcp_pose(q, arm).translation()
@@ -689,6 +701,7 @@ class DualArmController(LeafSystem):
             return s
         holds = self._human.Eval(context)
         offers, held, fingers = list(s.offers), list(s.held), list(s.fingers)
+        targets = list(s.targets)
         for k, offer in enumerate(offers):
             if offer is None:
                 continue
@@ -696,8 +709,9 @@ class DualArmController(LeafSystem):
                 if offer.object_id in holds:
                     offers[k] = replace(offer, since=t)
             elif t >= offer.since + LET_GO_DELAY:
-                offers[k], held[k], fingers[k] = None, None, FINGERS_OPEN
-        return replace(s, offers=tuple(offers), held=tuple(held), fingers=tuple(fingers))
+                offers[k], held[k], fingers[k], targets[k] = None, None, FINGERS_OPEN, None
+        return replace(s, offers=tuple(offers), held=tuple(held), fingers=tuple(fingers),
+                       targets=tuple(targets))
 
     def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
         s = self._let_go(s, t, context)
@@ -708,6 +722,9 @@ class DualArmController(LeafSystem):
                 if s.motion is None:
                     if step.starts:
                         self.started.append((t, step.starts, step.arm))
+                        targets = list(s.targets)
+                        targets[arm_k] = step.starts
+                        s = replace(s, targets=tuple(targets))
                     fingers = list(s.fingers)
                     fingers[arm_k] = step.fingers
                     s = replace(s, motion=Motion.timed(s.q, step.q, t, self._velocity_limits,
@@ -729,7 +746,8 @@ class DualArmController(LeafSystem):
                     return s
                 s = replace(s, index=s.index + 1)
             elif step.kind == "release":
-                held, fingers = list(s.held), list(s.fingers)
-                held[arm_k], fingers[arm_k] = None, FINGERS_OPEN
-                s = replace(s, held=tuple(held), fingers=tuple(fingers), index=s.index + 1)
+                held, fingers, targets = list(s.held), list(s.fingers), list(s.targets)
+                held[arm_k], fingers[arm_k], targets[arm_k] = None, FINGERS_OPEN, None
+                s = replace(s, held=tuple(held), fingers=tuple(fingers), targets=tuple(targets),
+                            index=s.index + 1)
         return s

@@ -29,6 +29,7 @@ from tcirl_drake.systems.assembly_state import AssemblyStateEstimator
 from tcirl_drake.systems.dual_arm_controller import DualArmController
 from tcirl_drake.systems.hand_tracking import HandTrackingSensor
 from tcirl_drake.systems.policy import PolicyCommand, TcirlPolicy
+from tcirl_drake.systems.safety_monitor import SafetyMonitor
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.systems.simulated_human import HANDS, SimulatedHuman
 from tcirl_drake.systems.swept_clearance import SweptClearance
@@ -44,6 +45,7 @@ class Workcell:
     controller: DualArmController
     human: SimulatedHuman
     policy: TcirlPolicy | None
+    monitor: SafetyMonitor
     simulator: Simulator | None = None
     held: set = field(default_factory=set)      # active (grasper, object) welds
     handovers: list = field(default_factory=list)
@@ -52,6 +54,11 @@ class Workcell:
     @property
     def context(self):
         return self.simulator.get_context()
+
+    def violations(self) -> tuple:
+        """What the safety monitor measured in the plant so far (Violation episodes)."""
+        return self.monitor.GetOutputPort("violations").Eval(
+            self.monitor.GetMyContextFromRoot(self.context))
 
     def task_state(self):
         return self.estimator.GetOutputPort("task_state").Eval(
@@ -111,9 +118,18 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         builder.Connect(controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(yumi))
         builder.Connect(person.GetOutputPort("desired_state"), plant.get_desired_state_input_port(human_model))
         builder.Connect(controller.GetOutputPort("grasp"), person.GetInputPort("robot_grasp"))
+        monitor = builder.AddNamedSystem("safety_monitor", SafetyMonitor(
+            plant, station.scene_graph, scene, scenario.simulation.time_step))
+        builder.Connect(station.scene_graph.get_query_output_port(),
+                        monitor.GetInputPort("geometry_query"))
+        builder.Connect(poses, monitor.GetInputPort("body_poses"))
+        builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                        monitor.GetInputPort("body_spatial_velocities"))
+        builder.Connect(controller.GetOutputPort("grasp"), monitor.GetInputPort("robot_grasp"))
+        builder.Connect(controller.GetOutputPort("handling"), monitor.GetInputPort("robot_handling"))
         builder.Connect(estimator.GetOutputPort("task_state"), person.GetInputPort("task_state"))
         parts.update(sensor=sensor, estimator=estimator, controller=controller, human=person,
-                     policy=policy)
+                     policy=policy, monitor=monitor)
 
     station = build_station(scenario, meshcat=meshcat, grid=grid, add_systems=add_systems,
                             publish_period=publish_period)

@@ -1,0 +1,292 @@
+"""SafetyMonitor: what the plant itself says about separation and speed, every plant step.
+
+Inputs ``geometry_query`` (SceneGraph's query object), ``body_poses`` and
+``body_spatial_velocities`` (the plant's), ``robot_grasp`` (what each gripper holds) and
+``robot_handling`` (the object each arm is fetching, holding or letting go of). At every
+plant step it measures, from the geometry as simulated (not as planned):
+
+- the signed distance between the robot and every object it is not handling (the object
+  an arm is after may be touched by that arm's gripper; one it has just let go of, until
+  the gripper is clear of it);
+- between the two arms;
+- between the robot and the person's hands (their palms, which the physics lets pass
+  through the robot, so a plan that reaches into a hand shows up here and nowhere else);
+- the speed of each TCP while it is within NEAR_HAND of a palm's centre.
+
+A distance below MIN_CLEARANCE or a speed above NEAR_HAND_SPEED is a violation; the
+``violations`` output lists each as one episode (steps with the same bodies, less than
+MERGE_GAP apart),
+with when it began and ended and its worst amount. An empty list is what a run should
+give. The record is the system's abstract state, so it lives in the context.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import QueryObject
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.framework import LeafSystem
+
+from tcirl_drake.models.yumi import TCP_OFFSET
+from tcirl_drake.systems.immutable import Immutable
+from tcirl_drake.systems.scene import SceneIndex
+
+MIN_CLEARANCE = 0.005        # m, between the robot and what it is not handling, and arm to arm
+NEAR_HAND = 0.20             # m: within this of a palm's centre the TCP must go slowly ...
+NEAR_HAND_SPEED = 0.25       # m/s: ... at most this (ISO 10218-1's reduced speed)
+SLOT_TOLERANCE = 0.002       # m: an object this close to its stack pose is resting there
+MERGE_GAP = 0.1              # s: the same violation again within this is the same episode
+                             # (a speed around the limit would otherwise be dozens of them)
+ARMS = ("left", "right")
+
+
+@dataclass(frozen=True)
+class Violation(Immutable):
+    kind: str                # "clearance" or "speed"
+    what: str                # the bodies, in words
+    start: float             # s, simulated
+    end: float
+    worst: float             # the smallest distance (m) or the highest speed (m/s)
+    limit: float
+
+    def describe(self) -> str:
+        if self.kind == "speed":
+            return (f"{self.start:.2f}-{self.end:.2f} s: {self.what} at up to "
+                    f"{self.worst:.2f} m/s (limit {self.limit:.2f} m/s)")
+        return (f"{self.start:.2f}-{self.end:.2f} s: {self.what} {self.worst * 1e3:.1f} mm "
+                f"apart (limit {self.limit * 1e3:.0f} mm)")
+
+
+@dataclass(frozen=True)
+class SafetyRecord(Immutable):
+    closed: tuple[Violation, ...] = ()
+    open: tuple[Violation, ...] = ()          # still going on at the last step
+    released: tuple[str | None, str | None] = (None, None)  # let go of, gripper not yet clear
+    last_grasp: tuple[str | None, str | None] = (None, None)
+
+    @property
+    def violations(self) -> tuple[Violation, ...]:
+        return tuple(sorted(self.closed + self.open, key=lambda v: v.start))
+
+
+def _arm_of(body_name: str) -> str:
+    """'left' or 'right' for the YuMi's arm links and grippers (yumi_link_3_l,
+    gripper_r_finger_l), '' for its body."""
+    if body_name.startswith("gripper_"):
+        side = body_name.split("_")[1]
+    elif body_name.startswith("yumi_link_"):
+        side = body_name.split("_")[-1]
+    else:
+        return ""
+    return {"l": "left", "r": "right"}[side]
+
+
+def _bounding_radius(shape) -> float:
+    """The radius of a sphere about a shape's origin that holds the whole shape."""
+    from pydrake.geometry import Box, Capsule, Convex, Cylinder, Mesh, Sphere
+    if isinstance(shape, Box):
+        return 0.5 * float(np.linalg.norm([shape.width(), shape.depth(), shape.height()]))
+    if isinstance(shape, Capsule):
+        return shape.radius() + shape.length() / 2
+    if isinstance(shape, Cylinder):
+        return float(np.hypot(shape.radius(), shape.length() / 2))
+    if isinstance(shape, Sphere):
+        return shape.radius()
+    if isinstance(shape, (Convex, Mesh)):
+        hull = shape.GetConvexHull()       # in the shape's frame, scale applied
+        return max(float(np.linalg.norm(hull.vertex(k))) for k in range(hull.num_vertices()))
+    raise ValueError(f"the safety monitor has no bounding radius for a {type(shape).__name__}")
+
+
+@dataclass(frozen=True)
+class _Part:
+    """Collision geometry of one body, as the monitor sees it: a bounding sphere (centre
+    in the body frame, radius) around all of it, to skip pairs that are far apart before
+    asking SceneGraph for exact signed distances."""
+    name: str
+    body: int
+    centre: np.ndarray
+    radius: float
+    geometries: tuple
+
+
+class SafetyMonitor(LeafSystem):
+    def __init__(self, plant: MultibodyPlant, scene_graph, scene: SceneIndex, period: float):
+        super().__init__()
+        inspector = scene_graph.model_inspector()
+        yumi = plant.GetModelInstanceByName("yumi")
+
+        def part(name: str, body) -> _Part | None:
+            geometries = [g for g in plant.GetCollisionGeometriesForBody(body)
+                          if inspector.GetProximityProperties(g) is not None]
+            if not geometries:
+                return None
+            centres = [inspector.GetPoseInFrame(g).translation() for g in geometries]
+            centre = np.mean(centres, axis=0)
+            radius = max(np.linalg.norm(c - centre) + _bounding_radius(inspector.GetShape(g))
+                         for c, g in zip(centres, geometries))
+            return _Part(name, int(body.index()), centre, float(radius), tuple(geometries))
+
+        self._arms: dict[str, list[_Part]] = {"left": [], "right": [], "": []}
+        for index in plant.GetBodyIndices(yumi):
+            body = plant.get_body(index)
+            name = body.name()
+            arm = _arm_of(name)
+            found = part(name, body)
+            if found is not None:
+                self._arms[arm].append(found)
+        self._arm_links = self._arms["left"] + self._arms["right"]
+        self._left = list(range(len(self._arms["left"])))
+        self._right = list(range(len(self._arms["left"]), len(self._arm_links)))
+        self._objects = [part(object_id, plant.get_body(BodyIndex(index)))
+                         for object_id, index in scene.object_bodies.items()]
+        # where each object's bounding centre is while it rests on its stack slot
+        rest = {object_id: RigidTransform(plant.GetFreeBodyPose(
+            plant.CreateDefaultContext(), plant.get_body(BodyIndex(index))))
+            for object_id, index in scene.object_bodies.items()}
+        self._at_slot = np.array([rest[p.name].multiply(p.centre) for p in self._objects])
+        self._palms = {hand: part(f"the person's {hand} hand", plant.get_body(BodyIndex(index)))
+                       for hand, index in scene.hand_bodies.items()}
+        self._hand_body = dict(scene.hand_bodies)
+        self._tcp_body = {arm: int(plant.GetBodyByName(f"gripper_{arm[0]}_base").index()) for arm in ARMS}
+        self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
+        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._velocities = self.DeclareAbstractInputPort(
+            "body_spatial_velocities", AbstractValue.Make([SpatialVelocity()]))
+        self._grasp = self.DeclareAbstractInputPort("robot_grasp", AbstractValue.Make((None, None)))
+        self._handling = self.DeclareAbstractInputPort("robot_handling",
+                                                       AbstractValue.Make((None, None)))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(SafetyRecord()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclareAbstractOutputPort(
+            "violations", lambda: AbstractValue.Make(()),
+            lambda c, o: o.set_value(c.get_abstract_state(self._state).get_value().violations))
+
+    # ---------------------------------------------------------------- measuring
+
+    @staticmethod
+    def _closest(query: QueryObject, a: _Part, b: _Part) -> float:
+        return min(query.ComputeSignedDistancePairClosestPoints(g, h).distance
+                   for g in a.geometries for h in b.geometries)
+
+    @staticmethod
+    def _centres(poses, parts) -> np.ndarray:
+        """The world positions of the parts' bounding-sphere centres, [k, 3]."""
+        return np.array([poses[p.body].multiply(p.centre) for p in parts]).reshape(-1, 3)
+
+    @staticmethod
+    def _near(parts_a, centres_a, parts_b, centres_b) -> list:
+        """The pairs (a, b) whose bounding spheres come within MIN_CLEARANCE."""
+        if not len(parts_a) or not len(parts_b):
+            return []
+        reach = np.array([p.radius for p in parts_a])[:, None] + \
+            np.array([p.radius for p in parts_b])[None, :] + MIN_CLEARANCE
+        gap = np.linalg.norm(centres_a[:, None, :] - centres_b[None, :, :], axis=2)
+        return [(parts_a[i], parts_b[j]) for i, j in zip(*np.nonzero(gap < reach))]
+
+    def measure(self, context, released=frozenset()) -> dict[tuple[str, str], tuple[float, float]]:
+        """This step's violations: (kind, what) -> (amount, limit); contact with the
+        objects ``released`` (just let go of) is allowed."""
+        query: QueryObject = self._query.Eval(context)
+        poses = self._poses.Eval(context)
+        handling = self._handling.Eval(context)
+        found: dict[tuple[str, str], tuple[float, float]] = {}
+
+        def note(kind, what, amount, limit, worse):
+            key = (kind, what)
+            if key not in found or worse(amount, found[key][0]):
+                found[key] = (amount, limit)
+
+        t = context.get_time()
+        arms, left, right = self._arm_links, self._left, self._right
+        c_arms = self._centres(poses, arms)
+        c_objects = self._centres(poses, self._objects)
+        # The robot's body does not move: it is measured against the objects at the first
+        # step, and afterwards against those off their stack slots.
+        off_slot = np.linalg.norm(c_objects - self._at_slot, axis=1) > SLOT_TOLERANCE
+        body_objects = list(range(len(self._objects))) if t == 0.0 else list(np.nonzero(off_slot)[0])
+        pairs = self._near(arms, c_arms, self._objects, c_objects)
+        if body_objects:
+            base = self._arms[""]
+            pairs += self._near(base, self._centres(poses, base), [self._objects[k] for k in body_objects],
+                                c_objects[body_objects])
+        for link, thing in pairs:
+            arm = _arm_of(link.name)
+            if thing.name in released or (arm and handling[ARMS.index(arm)] == thing.name):
+                continue
+            distance = self._closest(query, link, thing)
+            if distance < MIN_CLEARANCE:
+                note("clearance", f"{link.name} and {thing.name}", distance, MIN_CLEARANCE, min)
+        for a, b in self._near([arms[k] for k in left], c_arms[left], [arms[k] for k in right], c_arms[right]):
+            distance = self._closest(query, a, b)
+            if distance < MIN_CLEARANCE:
+                note("clearance", f"the left and right arms ({a.name}, {b.name})", distance,
+                     MIN_CLEARANCE, min)
+        # The palms are filtered out of the robot's contacts in the physics, and measured
+        # here all the same.
+        palms = list(self._palms.values())
+        for link, palm in self._near(arms, c_arms, palms, self._centres(poses, palms)):
+            distance = self._closest(query, link, palm)
+            if distance < MIN_CLEARANCE:
+                note("clearance", f"{link.name} and {palm.name}", distance, MIN_CLEARANCE, min)
+        velocities = None
+        for arm, index in self._tcp_body.items():
+            X = poses[index]
+            tcp = X.multiply(np.array([0.0, 0.0, TCP_OFFSET]))
+            near = [hand for hand, body in self._hand_body.items()
+                    if np.linalg.norm(poses[body].translation() - tcp) < NEAR_HAND]
+            if not near:
+                continue
+            velocities = velocities or self._velocities.Eval(context)
+            V = velocities[index]
+            speed = float(np.linalg.norm(V.translational() + np.cross(V.rotational(), tcp - X.translation())))
+            if speed > NEAR_HAND_SPEED:
+                note("speed", f"the {arm} TCP near the person's {' and '.join(near)} hand",
+                     speed, NEAR_HAND_SPEED, max)
+        return found
+
+    def _still_touching(self, context, object_id: str, arm: str) -> bool:
+        query: QueryObject = self._query.Eval(context)
+        poses = self._poses.Eval(context)
+        thing = [p for p in self._objects if p.name == object_id]
+        links = self._arms[arm]
+        return any(self._closest(query, link, thing[0]) < MIN_CLEARANCE for link, _ in self._near(
+            links, self._centres(poses, links), thing, self._centres(poses, thing)))
+
+    def _update(self, context, state):
+        t = context.get_time()
+        record: SafetyRecord = context.get_abstract_state(self._state).get_value()
+        grasp = tuple(self._grasp.Eval(context))
+        # An object a gripper has just let go of (into a hand, or back on its slot) may
+        # still touch its fingers until the gripper is clear of it.
+        released = list(record.released)
+        for k, arm in enumerate(ARMS):
+            if record.last_grasp[k] and record.last_grasp[k] != grasp[k]:
+                released[k] = record.last_grasp[k]
+            if released[k] and not self._still_touching(context, released[k], arm):
+                released[k] = None
+        found = self.measure(context, frozenset(o for o in released if o))
+        if not found and not record.open and tuple(released) == record.released and \
+                grasp == record.last_grasp:
+            return                                   # the usual step: nothing to record
+        record = replace(record, released=tuple(released), last_grasp=grasp)
+        open_now, closed = [], list(record.closed)
+        by_key = {(v.kind, v.what): v for v in record.open}
+        for key, episode in by_key.items():
+            if key not in found:        # over once it has not come back for MERGE_GAP
+                (closed if t - episode.end > MERGE_GAP else open_now).append(episode)
+        for (kind, what), (amount, limit) in found.items():
+            episode = by_key.get((kind, what))
+            worse = max if kind == "speed" else min
+            if episode is None:
+                open_now.append(Violation(kind, what, t, t, amount, limit))
+            else:
+                open_now.append(replace(episode, end=t, worst=worse(episode.worst, amount)))
+        state.get_mutable_abstract_state(self._state).set_value(
+            replace(record, closed=tuple(closed), open=tuple(open_now)))
