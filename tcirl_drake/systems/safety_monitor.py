@@ -153,6 +153,24 @@ class SafetyMonitor(LeafSystem):
         self._at_slot = np.array([rest[p.name].multiply(p.centre) for p in self._objects])
         self._palms = {hand: part(f"the person's {hand} hand", plant.get_body(BodyIndex(index)))
                        for hand, index in scene.hand_bodies.items()}
+        # Every part in one order (arm links, the robot's body, objects, palms), so each
+        # step finds the near pairs in one vectorised pass.
+        self._parts = self._arm_links + self._arms[""] + self._objects + list(self._palms.values())
+        n_arm, n_base, n_obj = len(self._arm_links), len(self._arms[""]), len(self._objects)
+        self._bodies = [p.body for p in self._parts]
+        self._local = np.array([p.centre for p in self._parts])
+        radius = np.array([p.radius for p in self._parts])
+        self._reach = radius[:, None] + radius[None, :] + MIN_CLEARANCE
+        kind = np.array(["left"] * len(self._left) + ["right"] * len(self._right) + ["body"] * n_base
+                        + ["object"] * n_obj + ["palm"] * len(self._palms))
+        # the pairs that are measured: an arm link against an object, the other arm or a
+        # palm, and the robot's body against an object (when it is off its slot)
+        arm = (kind == "left") | (kind == "right")
+        self._watched = (arm[:, None] & ((kind == "object") | (kind == "palm"))[None, :]) | \
+            ((kind == "left")[:, None] & (kind == "right")[None, :]) | \
+            ((kind == "body")[:, None] & (kind == "object")[None, :])
+        self._object_slice = slice(n_arm + n_base, n_arm + n_base + n_obj)
+        self._body_rows = slice(n_arm, n_arm + n_base)
         self._hand_body = dict(scene.hand_bodies)
         self._tcp_body = {arm: int(plant.GetBodyByName(f"gripper_{arm[0]}_base").index()) for arm in ARMS}
         self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
@@ -204,37 +222,24 @@ class SafetyMonitor(LeafSystem):
                 found[key] = (amount, limit)
 
         t = context.get_time()
-        arms, left, right = self._arm_links, self._left, self._right
-        c_arms = self._centres(poses, arms)
-        c_objects = self._centres(poses, self._objects)
-        # The robot's body does not move: it is measured against the objects at the first
-        # step, and afterwards against those off their stack slots.
-        off_slot = np.linalg.norm(c_objects - self._at_slot, axis=1) > SLOT_TOLERANCE
-        body_objects = list(range(len(self._objects))) if t == 0.0 else list(np.nonzero(off_slot)[0])
-        pairs = self._near(arms, c_arms, self._objects, c_objects)
-        if body_objects:
-            base = self._arms[""]
-            pairs += self._near(base, self._centres(poses, base), [self._objects[k] for k in body_objects],
-                                c_objects[body_objects])
-        for link, thing in pairs:
-            arm = _arm_of(link.name)
-            if thing.name in released or (arm and handling[ARMS.index(arm)] == thing.name):
+        frames = np.array([poses[b].GetAsMatrix34() for b in self._bodies])       # [k, 3, 4]
+        centres = np.einsum("kij,kj->ki", frames[:, :, :3], self._local) + frames[:, :, 3]
+        gap = np.linalg.norm(centres[:, None, :] - centres[None, :, :], axis=2)
+        near = self._watched & (gap < self._reach)
+        if t > 0.0:     # the robot's body does not move: only objects off their slots
+            off_slot = np.linalg.norm(centres[self._object_slice] - self._at_slot, axis=1) > SLOT_TOLERANCE
+            near[self._body_rows, self._object_slice] &= off_slot[None, :]
+        for i, j in zip(*np.nonzero(near)):
+            a, b = self._parts[i], self._parts[j]
+            arm = _arm_of(a.name)
+            if b.name in released or (arm and handling[ARMS.index(arm)] == b.name):
                 continue
-            distance = self._closest(query, link, thing)
-            if distance < MIN_CLEARANCE:
-                note("clearance", f"{link.name} and {thing.name}", distance, MIN_CLEARANCE, min)
-        for a, b in self._near([arms[k] for k in left], c_arms[left], [arms[k] for k in right], c_arms[right]):
             distance = self._closest(query, a, b)
-            if distance < MIN_CLEARANCE:
-                note("clearance", f"the left and right arms ({a.name}, {b.name})", distance,
-                     MIN_CLEARANCE, min)
-        # The palms are filtered out of the robot's contacts in the physics, and measured
-        # here all the same.
-        palms = list(self._palms.values())
-        for link, palm in self._near(arms, c_arms, palms, self._centres(poses, palms)):
-            distance = self._closest(query, link, palm)
-            if distance < MIN_CLEARANCE:
-                note("clearance", f"{link.name} and {palm.name}", distance, MIN_CLEARANCE, min)
+            if distance >= MIN_CLEARANCE:
+                continue
+            what = f"the left and right arms ({a.name}, {b.name})" if _arm_of(b.name) else \
+                f"{a.name} and {b.name}"
+            note("clearance", what, distance, MIN_CLEARANCE, min)
         velocities = None
         for arm, index in self._tcp_body.items():
             X = poses[index]
