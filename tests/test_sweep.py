@@ -123,6 +123,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(tmp_path):
     ("axes: {random_seed: []}\n", r"has no runs"),
     ("axes: {random_seed: {range: [0, x]}}\n", r"axis random_seed: range takes"),
     ("axis: {random_seed: [1]}\n", r"unknown field 'axis'"),
+    ("axes: {random_seed: [1, 2, 1]}\n", r"variant 3 \(random_seed=1\): is the same run as variant 1"),
 ])
 def test_a_malformed_variant_is_refused_before_anything_runs(tmp_path, capsys, text, message):
     path = _write(tmp_path, f"base: {ROOT / 'scenarios' / 'paper_4x3.yaml'}\n" + text)

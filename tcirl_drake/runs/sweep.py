@@ -143,6 +143,12 @@ def sweep_from_data(raw, path: Path, overrides: dict[str, list] | None = None) -
     variants = []
     for k, fields in enumerate(runs, 1):
         variants.append(_variant(path, k, fields, raw.get("base"), mode, bases))
+    first: dict[str, int] = {}
+    for k, variant in enumerate(variants, 1):
+        if variant.key in first:       # one folder, one Dask key: say so rather than run it twice
+            raise SweepError(f"sweep {variant.source}: is the same run as variant "
+                             f"{first[variant.key]}")
+        first[variant.key] = k
     varied = list(dict.fromkeys(name for v in variants for name in v.fields))
     return Sweep(path, variants, varied, report)
 
@@ -467,9 +473,11 @@ def _plot_accuracy(result: SweepResult, path: Path) -> Path | None:
     return path
 
 
-def progress_bar(stream=sys.stdout) -> Callable[[int, int, dict], None]:
-    """A text progress bar: redrawn in place on a terminal, one line per run otherwise."""
+def progress_bar(stream=None) -> Callable[[int, int, dict], None]:
+    """A text progress bar (on stdout unless ``stream``): redrawn in place on a terminal,
+    one line per run otherwise."""
     started = time.perf_counter()
+    stream = stream or sys.stdout
 
     def show(done: int, total: int, row: dict) -> None:
         width = 30
