@@ -150,3 +150,24 @@ def test_the_sweep_command_writes_the_table_and_the_table3_sweep_prints_table_ii
     assert "Predictions (2x3)" in text and "All 8 rows: 160/160 correct actions (100.0%)" in text
     assert (tmp_path / "results.csv").read_text().count("\n") == 1 + 8
     assert "By scenario:" in (tmp_path / "summary.txt").read_text()
+
+
+def test_a_simulated_runs_safety_record_reaches_its_row(tmp_path):
+    """What the safety monitor measured (a simulated run's ``safety``) is in the summary
+    and the CSV row; a scripted run has none."""
+    from tcirl_drake.runs.main_job import run_scenario
+    from tcirl_drake.runs.sweep import _outcome, _row
+    from tcirl_drake.systems.safety_monitor import Violation
+    from tcirl_drake.workcell.scenario import load_scenario
+
+    scenario = load_scenario(ROOT / "scenarios" / "paper_4x3.yaml")
+    result = run_scenario(scenario, tmp_path, scripted=True, plots=False)
+    assert _outcome(scenario, result)["safety"] is None
+    result.safety = [Violation("clearance", "gripper_r_finger_l and the person's left hand", 1.0, 1.1, 0.0019, 0.005),
+                     Violation("speed", "the left TCP near the person's left hand", 2.0, 2.5, 0.64, 0.25),
+                     Violation("clearance", "gripper_l_base and fastener_square_2", 3.0, 3.1, -0.0013, 0.005)]
+    summary = {"status": "ok", **_outcome(scenario, result)}
+    sweep = load_sweep(_write(tmp_path, SMALL_SWEEP))
+    row = _row(sweep.variants[0], tmp_path, summary)
+    assert (row["clearance_violations"], row["speed_violations"]) == (2, 1)
+    assert row["closest_m"] == -0.0013 and row["fastest_m_s"] == 0.64

@@ -266,7 +266,14 @@ def _outcome(scenario, result) -> dict:
                                                        teacher.tool_hand),
                           grid, first, counts)
     reached = result.record.counts()
+    safety = None
+    if result.safety is not None:      # simulated: what the safety monitor measured
+        clearance = [v.worst for v in result.safety if v.kind == "clearance"]
+        speed = [v.worst for v in result.safety if v.kind == "speed"]
+        safety = {"clearance_violations": len(clearance), "speed_violations": len(speed),
+                  "closest_m": min(clearance, default=None), "fastest_m_s": max(speed, default=None)}
     return {"counts": {k: list(v) for k, v in counts.items()},
+            "safety": safety,
             "counts_reached": {k: list(v) for k, v in reached.items()},   # of the steps reached
             "accuracy": verdict.accuracy,
             "learned": {"c_obj": verdict.c_obj, "c_loc": verdict.c_loc, "c_hand": verdict.c_hand,
@@ -361,6 +368,9 @@ def _row(variant: Variant, folder: Path, summary: dict) -> dict:
     for name in ("c_obj", "c_loc", "c_hand", "order"):
         row[f"{name}_right"] = learned.get(name, "")
     row["uncertain"] = learned.get("uncertain", "")
+    safety = summary.get("safety") or {}
+    for name in ("clearance_violations", "speed_violations", "closest_m", "fastest_m_s"):
+        row[name] = "" if safety.get(name) is None else safety[name]
     row["wall_s"] = summary.get("wall_s", "")
     row["status"] = summary.get("status", "error")
     row["reason"] = summary.get("reason") or ""

@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import QueryObject
+from pydrake.geometry import Box, QueryObject
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.multibody.plant import MultibodyPlant
@@ -89,7 +89,7 @@ def _arm_of(body_name: str) -> str:
 
 def _bounding_radius(shape) -> float:
     """The radius of a sphere about a shape's origin that holds the whole shape."""
-    from pydrake.geometry import Box, Capsule, Convex, Cylinder, Mesh, Sphere
+    from pydrake.geometry import Capsule, Convex, Cylinder, Mesh, Sphere
     if isinstance(shape, Box):
         return 0.5 * float(np.linalg.norm([shape.width(), shape.depth(), shape.height()]))
     if isinstance(shape, Capsule):
@@ -159,7 +159,7 @@ class SafetyMonitor(LeafSystem):
         n_arm, n_base, n_obj = len(self._arm_links), len(self._arms[""]), len(self._objects)
         self._bodies = [p.body for p in self._parts]
         self._local = np.array([p.centre for p in self._parts])
-        radius = np.array([p.radius for p in self._parts])
+        self._radius = radius = np.array([p.radius for p in self._parts])
         self._reach = radius[:, None] + radius[None, :] + MIN_CLEARANCE
         kind = np.array(["left"] * len(self._left) + ["right"] * len(self._right) + ["body"] * n_base
                         + ["object"] * n_obj + ["palm"] * len(self._palms))
@@ -171,6 +171,25 @@ class SafetyMonitor(LeafSystem):
             ((kind == "body")[:, None] & (kind == "object")[None, :])
         self._object_slice = slice(n_arm + n_base, n_arm + n_base + n_obj)
         self._body_rows = slice(n_arm, n_arm + n_base)
+        # The robot's body is welded in place: each of its geometries as a box in the world
+        # ([k, 2, 3] corners, lower and upper), far tighter than a sphere around the body.
+        default = plant.CreateDefaultContext()
+        self._body_boxes = []
+        for base in self._arms[""]:
+            X_WB = plant.EvalBodyPoseInWorld(default, plant.get_body(BodyIndex(base.body)))
+            boxes = []
+            for g in base.geometries:
+                X_WG = X_WB.multiply(inspector.GetPoseInFrame(g))
+                shape = inspector.GetShape(g)
+                if isinstance(shape, Box):
+                    half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
+                    corners = np.array([X_WG.multiply(half * s) for s in
+                                        np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)])
+                else:
+                    r = _bounding_radius(shape)
+                    corners = X_WG.translation() + np.array([[-r] * 3, [r] * 3])
+                boxes.append((corners.min(axis=0), corners.max(axis=0)))
+            self._body_boxes.append(np.array(boxes))
         self._hand_body = dict(scene.hand_bodies)
         self._tcp_body = {arm: int(plant.GetBodyByName(f"gripper_{arm[0]}_base").index()) for arm in ARMS}
         self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
@@ -226,9 +245,15 @@ class SafetyMonitor(LeafSystem):
         centres = np.einsum("kij,kj->ki", frames[:, :, :3], self._local) + frames[:, :, 3]
         gap = np.linalg.norm(centres[:, None, :] - centres[None, :, :], axis=2)
         near = self._watched & (gap < self._reach)
-        if t > 0.0:     # the robot's body does not move: only objects off their slots
-            off_slot = np.linalg.norm(centres[self._object_slice] - self._at_slot, axis=1) > SLOT_TOLERANCE
-            near[self._body_rows, self._object_slice] &= off_slot[None, :]
+        objects = centres[self._object_slice]
+        radii = self._radius[self._object_slice] + MIN_CLEARANCE
+        for k, boxes in enumerate(self._body_boxes):   # the robot's body: box against sphere
+            outside = np.maximum(boxes[None, :, 0, :] - objects[:, None, :], 0.0) + \
+                np.maximum(objects[:, None, :] - boxes[None, :, 1, :], 0.0)
+            reach = np.linalg.norm(outside, axis=2).min(axis=1) < radii
+            if t > 0.0:     # it does not move: only objects off their slots can come closer
+                reach &= np.linalg.norm(objects - self._at_slot, axis=1) > SLOT_TOLERANCE
+            near[self._body_rows.start + k, self._object_slice] = reach
         for i, j in zip(*np.nonzero(near)):
             a, b = self._parts[i], self._parts[j]
             arm = _arm_of(a.name)
