@@ -142,15 +142,12 @@ class SafetyMonitor(LeafSystem):
             if found is not None:
                 self._arms[arm].append(found)
         self._arm_links = self._arms["left"] + self._arms["right"]
-        self._left = list(range(len(self._arms["left"])))
-        self._right = list(range(len(self._arms["left"]), len(self._arm_links)))
         self._objects = [part(object_id, plant.get_body(BodyIndex(index)))
                          for object_id, index in scene.object_bodies.items()]
+        default = plant.CreateDefaultContext()
         # where each object's bounding centre is while it rests on its stack slot
-        rest = {object_id: RigidTransform(plant.GetFreeBodyPose(
-            plant.CreateDefaultContext(), plant.get_body(BodyIndex(index))))
-            for object_id, index in scene.object_bodies.items()}
-        self._at_slot = np.array([rest[p.name].multiply(p.centre) for p in self._objects])
+        self._at_slot = np.array([plant.EvalBodyPoseInWorld(
+            default, plant.get_body(BodyIndex(p.body))).multiply(p.centre) for p in self._objects])
         self._palms = {hand: part(f"the person's {hand} hand", plant.get_body(BodyIndex(index)))
                        for hand, index in scene.hand_bodies.items()}
         # Every part in one order (arm links, the robot's body, objects, palms), so each
@@ -161,19 +158,17 @@ class SafetyMonitor(LeafSystem):
         self._local = np.array([p.centre for p in self._parts])
         self._radius = radius = np.array([p.radius for p in self._parts])
         self._reach = radius[:, None] + radius[None, :] + MIN_CLEARANCE
-        kind = np.array(["left"] * len(self._left) + ["right"] * len(self._right) + ["body"] * n_base
-                        + ["object"] * n_obj + ["palm"] * len(self._palms))
-        # the pairs that are measured: an arm link against an object, the other arm or a
-        # palm, and the robot's body against an object (when it is off its slot)
+        kind = np.array(["left"] * len(self._arms["left"]) + ["right"] * len(self._arms["right"])
+                        + ["body"] * n_base + ["object"] * n_obj + ["palm"] * len(self._palms))
+        # the pairs whose bounding spheres are compared: an arm link against an object, the
+        # other arm or a palm (the robot's body against the objects is a box test, below)
         arm = (kind == "left") | (kind == "right")
         self._watched = (arm[:, None] & ((kind == "object") | (kind == "palm"))[None, :]) | \
-            ((kind == "left")[:, None] & (kind == "right")[None, :]) | \
-            ((kind == "body")[:, None] & (kind == "object")[None, :])
+            ((kind == "left")[:, None] & (kind == "right")[None, :])
         self._object_slice = slice(n_arm + n_base, n_arm + n_base + n_obj)
         self._body_rows = slice(n_arm, n_arm + n_base)
         # The robot's body is welded in place: each of its geometries as a box in the world
         # ([k, 2, 3] corners, lower and upper), far tighter than a sphere around the body.
-        default = plant.CreateDefaultContext()
         self._body_boxes = []
         for base in self._arms[""]:
             X_WB = plant.EvalBodyPoseInWorld(default, plant.get_body(BodyIndex(base.body)))
@@ -211,21 +206,6 @@ class SafetyMonitor(LeafSystem):
     def _closest(query: QueryObject, a: _Part, b: _Part) -> float:
         return min(query.ComputeSignedDistancePairClosestPoints(g, h).distance
                    for g in a.geometries for h in b.geometries)
-
-    @staticmethod
-    def _centres(poses, parts) -> np.ndarray:
-        """The world positions of the parts' bounding-sphere centres, [k, 3]."""
-        return np.array([poses[p.body].multiply(p.centre) for p in parts]).reshape(-1, 3)
-
-    @staticmethod
-    def _near(parts_a, centres_a, parts_b, centres_b) -> list:
-        """The pairs (a, b) whose bounding spheres come within MIN_CLEARANCE."""
-        if not len(parts_a) or not len(parts_b):
-            return []
-        reach = np.array([p.radius for p in parts_a])[:, None] + \
-            np.array([p.radius for p in parts_b])[None, :] + MIN_CLEARANCE
-        gap = np.linalg.norm(centres_a[:, None, :] - centres_b[None, :, :], axis=2)
-        return [(parts_a[i], parts_b[j]) for i, j in zip(*np.nonzero(gap < reach))]
 
     def measure(self, context, released=frozenset()) -> dict[tuple[str, str], tuple[float, float]]:
         """This step's violations: (kind, what) -> (amount, limit); contact with the
@@ -282,12 +262,11 @@ class SafetyMonitor(LeafSystem):
         return found
 
     def _still_touching(self, context, object_id: str, arm: str) -> bool:
+        """Whether ``arm`` is within MIN_CLEARANCE of the object (only asked in the moments
+        after it lets go, so exact distances to every link are affordable)."""
         query: QueryObject = self._query.Eval(context)
-        poses = self._poses.Eval(context)
-        thing = [p for p in self._objects if p.name == object_id]
-        links = self._arms[arm]
-        return any(self._closest(query, link, thing[0]) < MIN_CLEARANCE for link, _ in self._near(
-            links, self._centres(poses, links), thing, self._centres(poses, thing)))
+        thing = next(p for p in self._objects if p.name == object_id)
+        return any(self._closest(query, link, thing) < MIN_CLEARANCE for link in self._arms[arm])
 
     def _update(self, context, state):
         t = context.get_time()
