@@ -146,12 +146,15 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     assert all(catalogue[parts[k]].kind.get("colour") == "red" for k in (11, 10))
     (t, refused, location), = workcell.human.refused
     assert location == 10 and catalogue[refused].kind.get("colour") == "blue"
-    assert [o for _, o, _ in workcell.controller.returned] == [refused]
+    # the refused part goes back, and so does a fastener the other arm had fetched for it
+    returned = [o for _, o, _ in workcell.controller.returned]
+    assert returned[0] == refused and all(not catalogue[o].is_part for o in returned[1:])
     plant = workcell.station.plant
     context = plant.GetMyContextFromRoot(workcell.context)
-    slot = np.array(workcell.station.stock.item(refused).position)
-    where = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies[refused]).translation()
-    assert np.linalg.norm(where[:2] - slot[:2]) < 0.01      # back on its stack slot
+    for object_id in returned:
+        slot = np.array(workcell.station.stock.item(object_id).position)
+        where = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies[object_id]).translation()
+        assert np.linalg.norm(where[:2] - slot[:2]) < 0.01      # back on its stack slot
 
 
 def _policy_beside_a_plant(scenario, tmp_path):

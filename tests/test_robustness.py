@@ -160,23 +160,23 @@ def test_a_target_only_the_other_arm_reaches_is_delivered_by_it():
 
 def test_a_delivery_blocked_by_the_other_arm_is_planned_with_that_arm_tucked_back():
     from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
-    from tcirl_drake.systems.arm_planner import ArmPlanner
+    from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
     from tcirl_drake.systems.dual_arm_controller import DualArmController
     station = build_station(load_scenario(PAPER_4X3))
-    planner = ArmPlanner(YUMI_POSE, seeds=4)
-    controller = DualArmController(station.plant, planner, {"fastener_square_2": GRASP_TCP_HEIGHT})
-    # Both arms at their ready points, as recorded in a Table III run where neither arm
-    # could get above the outer stack column at (0.01, 0.165) m past the other.
-    ready = np.array([1.126393, -1.543221, -1.456855, 0.688895, 0.673125, -1.26332, 0.890425,
-                      0.02, 0.02, -1.111993, -1.462421, 1.49335, 0.688655, -0.692818,
-                      -1.203599, -0.950345, 0.02, 0.02])
-    kind = next(i.kind for i in station.stock if i.id == "fastener_square_2")
-    fastener = Delivery("fastener_square_2", kind, "left", 0.0, "right", (0.010, 0.165, 0.0))
-    steps = controller.plan_assistance(Assistance(0, fastener, fastener), ready, 0.0)
+    planner = ArmPlanner(YUMI_POSE)
+    controller = DualArmController(station.plant, planner, {"part_red_hex_1": GRASP_TCP_HEIGHT})
+    # Only the left arm reaches (0.0, 0.40) m; the right arm's gripper hovers on its way
+    # there, at (0.0, 0.35, 0.12) m, so the left arm cannot get to it past the right.
+    sync = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
+    hovering = planner.solve("right", top_down((0.0, 0.35, 0.12)), sync).q
+    kind = next(i.kind for i in station.stock if i.id == "part_red_hex_1")
+    part = Delivery("part_red_hex_1", kind, "left", 0.0, "left", (0.0, 0.40, 0.0))
+    steps = controller.plan_assistance(Assistance(0, part, part), hovering, 0.0)
     assert controller.failures == []
     first = steps[0]
     assert (first.kind, first.arm) == ("move", "right")
-    np.testing.assert_array_equal(first.q, planner.with_arm_at_sync(ready, "right"))
+    np.testing.assert_array_equal(first.q[planner.arm_indices("right")],
+                                  planner.with_arm_at_sync(hovering, "right")[planner.arm_indices("right")])
     assert {s.arm for s in steps if s.kind == "grasp"} == {"left"}
 
 

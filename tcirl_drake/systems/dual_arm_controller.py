@@ -1,12 +1,17 @@
 """DualArmController: turns the policy's assistance command into arm motions.
 
-Inputs ``command`` (PolicyCommand), ``robot_state`` (the YuMi's [q; v]) and
-``human_holds`` (the hand-tracking sensor's held objects). For an Assistance it plans,
+Inputs ``command`` (PolicyCommand), ``robot_state`` (the YuMi's [q; v]), ``human_holds``
+(the hand-tracking sensor's held objects) and ``body_poses`` (the station's: the objects
+for the path check, the person's palms for the speed limit). For an Assistance it plans,
 with the ArmPlanner's IK, each delivery (the part, then the fastener): above the object,
 down to it, grasp, lift, to the handover pose in front of the receiving hand, wait until
-the tracker sees the person holding it, let go, back to the arm's home. Motions are
-smooth joint-space segments within the joint velocity limits; the plant's PD tracks the
-``desired_state`` output (actuator order), updated at ``rate_hz``. The ``grasp`` output
+the tracker sees the person holding it, let go, back to the arm's ready pose (one
+configuration per arm, solved once). Each move is an ArmMotion (Toppra: time-optimal
+under the joint velocity and acceleration limits and 1.5 m/s at the TCP); the
+``desired_state`` output (actuator order) is the motion evaluated at the context's time,
+so the plant's PD follows a smooth reference. Near the person the motion is played back
+slower: while the moving TCP is within NEAR_HAND + SLOW_MARGIN of a palm, at most
+SLOW_SPEED (the safety monitor's limit is 0.25 m/s within NEAR_HAND). The ``grasp`` output
 says which object each gripper holds: the loop that advances the simulator switches the
 station's weld constraints to match (Drake keeps their status in the plant context).
 
@@ -15,16 +20,19 @@ any arm moves, and the delivery is skipped.
 
 When the part and the fastener go by different arms, the fastener's arm fetches while the
 part's arm holds the part out (``_overlapped``), so the person is not left waiting with
-one object in hand. Only one arm moves at a time, so the swept check of each move, made
-with the other arm standing still, holds; an arm holding an object out lets go on its own
+one object in hand. Only one arm moves at a time, so the check of each move, made with
+the other arm standing still, holds; an arm holding an object out lets go on its own
 once the person has it (an ``offer``).
 
-With a SweptClearance (and the ``body_poses`` input it then needs), every segment of a
-plan is checked against the objects and the other arm before anything moves; one that
-comes closer than MIN_CLEARANCE is split at the TCP's straight-line midpoint (solved by
-IK from the joint-space midpoint), recursively, so the arm follows the Cartesian line
-between two poses instead of swinging through the stack. ``detours`` lists each split
-segment, ``tight`` each one that could not be cleared.
+With a PlanningModel (Drake's SceneGraphCollisionChecker on the workcell), every pose is
+solved clear of the objects, and every move of a plan is checked against the objects and
+the other arm before anything moves; one that comes closer than MIN_CLEARANCE is split at
+the TCP's straight-line midpoint (solved by IK from the joint-space midpoint),
+recursively, so the arm follows the Cartesian line between two poses instead of swinging
+through the stack. An arm leaving the synchronisation pose (where a run starts) goes to
+its ready pose first with its fingers closed: open, they brush the robot's body on the
+straight way out. ``detours`` lists each split move, ``tight`` each one that could not be
+cleared.
 """
 
 from __future__ import annotations
@@ -42,25 +50,40 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from tcirl_drake.learning.assistance import Assistance, Delivery
 from tcirl_drake.systems.arm_planner import ArmPlanner, UnreachableTarget, top_down
 from tcirl_drake.systems.immutable import Immutable
-from tcirl_drake.systems.motion import Motion
+from tcirl_drake.systems.arm_motion import ArmMotion, Retimer
 from tcirl_drake.systems.policy import PolicyCommand
-from tcirl_drake.systems.swept_clearance import SweptClearance
+from tcirl_drake.systems.safety_monitor import NEAR_HAND, NEAR_HAND_SPEED
+from tcirl_drake.systems.planning_model import MIN_CLEARANCE, PlanningModel
 
 ARMS = ("left", "right")
 APPROACH_HEIGHT = 0.09           # TCP above the grasp height before going down (m)
 TRANSIT_HEIGHT = 0.18            # TCP height for moving over the stack (m)
 DESCENT_STEP = 0.03              # IK waypoints this far apart on the way down and up, so the
                                  # joint-space segments stay close to a vertical line
-FINGERS_OPEN, FINGERS_HOLD = 0.025, 0.021
+FINGERS_OPEN, FINGERS_HOLD, FINGERS_CLOSED = 0.025, 0.021, 0.0
 # After the tracker sees the person holding the object, the gripper keeps it this long so
 # the person's grip is established before it opens (a real robot would feel the pull).
 LET_GO_DELAY = 0.4
-MIN_CLEARANCE = 0.005            # an arm's closest approach to an object it is not after (m)
 MAX_PUSH = 0.002                 # an uncleared move may graze an object this deep, no deeper (m)
 MAX_SPLITS = 4                   # a segment is split into at most 2^MAX_SPLITS pieces
 RAISES = (0.06, 0.12)            # how far the middle of a split segment may be lifted (m)
 BRANCH_JUMP = 0.5                # rad: a joint change this large between 3 cm apart poses is
                                  # IK switching branch, not moving along the line
+# Near the person the arm slows down: while its TCP is within NEAR_HAND + SLOW_MARGIN of a
+# palm, the motion is played back slowly enough that the TCP goes at most SLOW_SPEED. The
+# margins cover the 20 ms until the next update and the PD's lag behind the reference.
+SLOW_MARGIN = 0.08               # m
+SLOW_SPEED = 0.8 * NEAR_HAND_SPEED
+
+
+def _progress(s: "ControllerState", t: float) -> float:
+    """How far into its motion the arm is at time t."""
+    return s.progress + (t - s.progress_t) * s.rate
+
+
+def _last_back(steps, arm: str) -> tuple:
+    """Where the object ``arm`` last picked goes back (a step's ``back``), or ()."""
+    return next((step.back for step in reversed(steps) if step.arm == arm and step.back), ())
 
 
 def other_arm(arm: str) -> str:
@@ -127,7 +150,10 @@ class ControllerState(Immutable):
     handled: tuple[int, ...] | None = None         # the placed-state last planned for
     steps: tuple[Step, ...] = ()
     index: int = 0
-    motion: Motion | None = None
+    motion: ArmMotion | None = None
+    progress: float = 0.0                          # s into the motion, at time progress_t
+    progress_t: float = 0.0
+    rate: float = 1.0                              # motion seconds per second from progress_t
     returning: bool = False                        # putting an object back after an abort
     held: tuple[str | None, str | None] = (None, None)
     fingers: tuple[float, float] = (FINGERS_OPEN, FINGERS_OPEN)
@@ -213,7 +239,7 @@ class DeliveryPlan:
 class DualArmController(LeafSystem):
     def __init__(self, station_plant: MultibodyPlant, planner: ArmPlanner,
                  grasp_heights: dict[str, float], rate_hz: float = 50.0,
-                 clearance: SweptClearance | None = None):
+                 clearance: PlanningModel | None = None):
         super().__init__()
         self._planner = planner
         self._clearance = clearance
@@ -226,6 +252,10 @@ class DualArmController(LeafSystem):
                                 for j in ("joint", "joint_m")] for arm in ARMS}
         self._velocity_limits = p.GetVelocityUpperLimits()
         self._velocity_limits[self._velocity_limits > 100] = 1.0
+        self._retimer = Retimer(p, [p.GetFrameByName(f"tcp_{side}") for side in ("l", "r")],
+                                self._velocity_limits)
+        self._hand_bodies = [station_plant.GetBodyByName(f"{side}_hand").index()
+                             for side in ("left", "right")]
         # robot_state lists the YuMi's positions in increasing plant order.
         starts = sorted(station_plant.get_joint(j).position_start()
                         for j in station_plant.GetJointIndices(yumi)
@@ -234,6 +264,7 @@ class DualArmController(LeafSystem):
                     for j in p.GetJointIndices() if p.get_joint(j).num_positions()}
         self._station_q = np.array([starts.index(station_plant.GetJointByName(by_start[k]).position_start())
                                     for k in sorted(by_start)])
+        self._ready_q: dict[str, np.ndarray] = {}   # each arm's joints at its ready pose
         self.failures: list[tuple[str, str, str]] = []
         self.plans: list[tuple[float, str, str, str]] = []   # (t, object, arm, hand)
         self.returned: list[tuple[float, str, str]] = []     # (t, object, arm) put back
@@ -244,13 +275,14 @@ class DualArmController(LeafSystem):
             "command", AbstractValue.Make(PolicyCommand((), None)))
         self._robot_state = self.DeclareVectorInputPort("robot_state", 36)
         self._human = self.DeclareAbstractInputPort("human_holds", AbstractValue.Make((None, None)))
-        if clearance is not None:
-            self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        # the objects (for the path check) and the person's hands (to slow down near them)
+        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._state = self.DeclareAbstractState(AbstractValue.Make(ControllerState()))
-        self._desired = self.DeclareDiscreteState(2 * len(actuators))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._update)
-        self.DeclareVectorOutputPort("desired_state", BasicVector(2 * len(actuators)),
-                                     lambda c, o: o.SetFromVector(c.get_discrete_state_vector().value()))
+        # the motion evaluated at the context's time: a smooth reference for the PD
+        self.DeclareVectorOutputPort("desired_state", BasicVector(2 * len(actuators)), self._desired,
+                                     {self.time_ticket(), self.abstract_state_ticket(self._state)})
         self.DeclareAbstractOutputPort("grasp", lambda: AbstractValue.Make((None, None)),
                                        lambda c, o: o.set_value(c.get_abstract_state(self._state).get_value().held))
         self.DeclareAbstractOutputPort("handling", lambda: AbstractValue.Make((None, None)),
@@ -290,6 +322,17 @@ class DualArmController(LeafSystem):
         q[: len(self._station_q)] = x[self._station_q]
         return q
 
+    @property
+    def planner(self) -> ArmPlanner:
+        return self._planner
+
+    def plan_delivery(self, delivery: Delivery, q: np.ndarray, body_poses) -> DeliveryPlan | None:
+        """One delivery from q with the objects at ``body_poses`` (the station's output),
+        as a run plans it; None when it is skipped (see ``failures``)."""
+        if self._clearance is not None:
+            self._clearance.observe(body_poses)
+        return self._plan_delivery(delivery, q, frozenset(), 0.0)
+
     def plan_assistance(self, assistance: Assistance, q_start: np.ndarray, t: float,
                         person_holds=()) -> list[Step]:
         elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
@@ -317,7 +360,7 @@ class DualArmController(LeafSystem):
         for arm in arms:
             tucked = self._planner.with_arm_at_sync(q, other_arm(arm))
             if not np.allclose(tucked, q):
-                yield arm, [Step("move", other_arm(arm), tucked)], tucked
+                yield arm, [Step("move", other_arm(arm), tucked, fingers=FINGERS_CLOSED)], tucked
 
     def _plan_delivery(self, delivery: Delivery, q: np.ndarray, elsewhere: frozenset[str],
                        t: float) -> DeliveryPlan | None:
@@ -332,7 +375,7 @@ class DualArmController(LeafSystem):
         for arm, before, start in self._candidates(delivery, q):
             tucked = f" (with the {other_arm(arm)} arm tucked back)" if before else ""
             try:
-                poses = before + self._poses_for(arm, delivery, start, delivery.position)
+                poses = before + self._poses_for(arm, delivery, start, delivery.position, elsewhere)
             except UnreachableTarget as e:
                 reasons.append(f"{e}{tucked}")
                 continue
@@ -398,6 +441,8 @@ class DualArmController(LeafSystem):
                 out.append(step)
                 continue
             still = self._planner.arm_indices(other_arm(step.arm))
+            q = q.copy()
+            q[self._finger_q[step.arm]] = step.fingers       # as commanded from the start
             way = [p.copy() for p in step.via + (step.q,)]
             for p in way:
                 p[still] = q[still]
@@ -421,26 +466,49 @@ class DualArmController(LeafSystem):
                      self._planner.tcp_pose(step.q, plan.arm).translation()[:2] - slot) < 0.01]
         return (above[-1] if above else grasp) + 1
 
-    def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position) -> list[Step]:
+    def _pose_tests(self, arm: str, what: str, elsewhere: frozenset[str]):
+        """The collision tests of the poses of a delivery of ``what`` by ``arm``: on the way
+        to it (which it may touch) and carrying it; None each without a PlanningModel (the
+        planner's own test of the robot alone)."""
+        model = self._clearance
+        if model is None:
+            return None, None
+
+        def fingers(q, opening):     # as they will be commanded (IK leaves them as it found them)
+            q = q.copy()
+            for a in ARMS:
+                q[self._finger_q[a]] = opening if a == arm else FINGERS_OPEN
+            return q
+        return (lambda q: model.clear_at(fingers(q, FINGERS_OPEN), arm, None, elsewhere,
+                                         {what: MIN_CLEARANCE}),
+                lambda q: model.clear_at(fingers(q, FINGERS_HOLD), arm, what, elsewhere))
+
+    def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position,
+                   elsewhere: frozenset[str] = frozenset()) -> list[Step]:
+        """Every pose of one delivery by ``arm``, from q, each clear of the objects not
+        ``elsewhere`` (IK's collision test, with the PlanningModel)."""
         x, y, _ = position
         h = self._grasp_heights[delivery.object_id]
-        solve = self._planner.solve
         what = delivery.object_id
+        empty, carrying = self._pose_tests(arm, what, elsewhere)
 
-        def waypoint(target, seed):
+        def solve(target, seed, words, clear, **options):
+            return self._planner.solve(arm, top_down(target), seed, words, clear=clear, **options).q
+
+        def waypoint(target, seed, clear):
             """A pose for a better path; skipped (None) when IK finds none."""
             try:
-                return solve(arm, top_down(target), seed).q
+                return solve(target, seed, "a waypoint", clear, fallback=False)
             except UnreachableTarget:
                 return None
 
-        high = waypoint((x, y, TRANSIT_HEIGHT), q)
+        high = waypoint((x, y, TRANSIT_HEIGHT), q, empty)
         heights = np.arange(h + APPROACH_HEIGHT, h, -DESCENT_STEP)    # a vertical line
         down, seed = [], q if high is None else high
         for z in heights:
-            seed = solve(arm, top_down((x, y, z)), seed, f"above {what}").q
+            seed = solve((x, y, z), seed, f"above {what}", empty)
             down.append(seed)
-        at = solve(arm, top_down((x, y, h)), seed, what).q
+        at = solve((x, y, h), seed, what, empty)
         if _largest_step(down + [at]) > BRANCH_JUMP:
             # IK changed branch on the way down (the seeded solve failed and a restart
             # found another), so the last few centimetres would swing the wrist among the
@@ -448,23 +516,23 @@ class DualArmController(LeafSystem):
             # where there is room.
             up, seed = [], at
             for z in heights[::-1]:
-                seed = solve(arm, top_down((x, y, z)), seed, f"above {what}").q
+                seed = solve((x, y, z), seed, f"above {what}", empty)
                 up.append(seed)
             if _largest_step([at] + up) < _largest_step(down + [at]):
                 down = up[::-1]
         hx, hy, hz = handover_point(delivery.hand)
-        over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0])
-        handover = solve(arm, top_down((hx, hy, hz)), down[0] if over is None else over,
-                         f"the handover pose for {what}").q
+        over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0], carrying)
+        handover = solve((hx, hy, hz), down[0] if over is None else over,
+                         f"the handover pose for {what}", carrying)
         # A waypoint a few centimetres from the pose it leads to, on another IK branch,
         # would turn that short move into a swing of several seconds (8 s seen at the
         # handover): solve it from that pose instead, or leave it out.
-        high = self._same_branch(arm, high, down[0], (x, y, TRANSIT_HEIGHT))
-        over = self._same_branch(arm, over, handover, (hx, hy, TRANSIT_HEIGHT))
+        high = self._same_branch(arm, high, down[0], (x, y, TRANSIT_HEIGHT), empty)
+        over = self._same_branch(arm, over, handover, (hx, hy, TRANSIT_HEIGHT), carrying)
         # Back to the configuration the arm set off from when that was its ready pose: solved
         # from the handover pose (on the far side of the other arm, another IK branch), the
         # ready pose put the next delivery's first move on a 5 s swing (paper_2x5).
-        ready = q if self._at_ready(q, arm) else waypoint(ready_point(arm), handover)
+        ready = q if self._at_ready(q, arm) else self._ready_configuration(handover, arm)
         back = (down[0], at)
         keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
         path_down = [Step("move", arm, p, back=back) for p in keep([high] + down + [at])]
@@ -477,13 +545,14 @@ class DualArmController(LeafSystem):
                 Step("wait_released", arm, handover, what)] + path_away
 
     def _same_branch(self, arm: str, waypoint: np.ndarray | None, pose: np.ndarray,
-                     target) -> np.ndarray | None:
+                     target, clear=None) -> np.ndarray | None:
         """``waypoint`` (at ``target``) if the move from it to ``pose`` is no IK branch
         change; else the waypoint solved from ``pose``, or None if that changes branch too."""
         if waypoint is None or _largest_step([waypoint, pose]) <= BRANCH_JUMP:
             return waypoint
         try:
-            again = self._planner.solve(arm, top_down(target), pose, near_seed=True).q
+            again = self._planner.solve(arm, top_down(target), pose, near_seed=True,
+                                        fallback=False, clear=clear).q
         except UnreachableTarget:
             return None
         return again if _largest_step([again, pose]) <= BRANCH_JUMP else None
@@ -520,17 +589,28 @@ class DualArmController(LeafSystem):
             if first.distance < MIN_CLEARANCE and first.what == f"the {other} arm" and \
                     not tucked:
                 home = self._planner.with_arm_at_sync(q, other)
+                home[self._finger_q[other]] = FINGERS_CLOSED
                 if not np.allclose(home, q) and \
                         self._clearance.along(q, home, other, None, ignore).distance >= MIN_CLEARANCE:
                     tucked = True
-                    out.append(Step("move", other, home))
+                    out.append(Step("move", other, home, fingers=FINGERS_CLOSED))
                     q = home
                     goal[still] = home[still]
+                    first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
+            if first.distance < MIN_CLEARANCE and self._at_sync(q, step.arm) and held is None:
+                ready = self._leaving_sync(q, step.arm, ignore)
+                if ready is not None:     # the delivery starts with this move, then
+                    out.append(Step("move", step.arm, ready, fingers=FINGERS_CLOSED,
+                                    starts=step.starts))
+                    step = replace(step, starts="")
+                    q = ready.copy()
+                    q[self._finger_q[step.arm]] = step.fingers
                     first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
             pieces = [goal]
             if first.distance < MIN_CLEARANCE:
                 def clear(a, b, arm=step.arm, held=held, ignore=ignore, allowance=allowance):
-                    return self._clearance.along(a, b, arm, held, ignore, allowance).distance >= MIN_CLEARANCE
+                    return self._clearance.along(a, b, arm, held, ignore, allowance,
+                                                 measure=False).distance >= MIN_CLEARANCE
                 split = self._way_back(taken, q, goal, step.arm, clear) or \
                     self._split(step.arm, q, goal, clear)
                 record = PathNote(
@@ -544,6 +624,38 @@ class DualArmController(LeafSystem):
             out.append(replace(step, q=goal, via=tuple(pieces[:-1])))
             q = goal
         return ClearedPlan(out, q, detours, tight, target)
+
+    def _at_sync(self, q: np.ndarray, arm: str) -> bool:
+        k = self._planner.arm_indices(arm)
+        return bool(np.allclose(q[k], self._planner.with_arm_at_sync(q, arm)[k], atol=0.02))
+
+    def _ready_configuration(self, q: np.ndarray, arm: str) -> np.ndarray | None:
+        """q with ``arm`` at its ready pose, always in the same configuration (solved once,
+        from the synchronisation pose), so every delivery starts and ends where the other
+        arm's plans expect it; None if IK cannot reach it."""
+        if arm not in self._ready_q:
+            try:
+                self._ready_q[arm] = self._planner.solve(
+                    arm, top_down(ready_point(arm)), self._planner.with_arm_at_sync(q, arm),
+                    "the ready pose").q[self._planner.arm_indices(arm)]
+            except UnreachableTarget:
+                return None
+        ready = q.copy()
+        ready[self._planner.arm_indices(arm)] = self._ready_q[arm]
+        return ready
+
+    def _leaving_sync(self, q: np.ndarray, arm: str, ignore: frozenset[str]) -> np.ndarray | None:
+        """q with ``arm`` moved from the synchronisation pose to its ready pose, fingers
+        closed, if that move keeps clear; else None. Open, the fingers brush the robot's
+        body on the way (3 mm into it, the right arm, measured)."""
+        ready = self._ready_configuration(q, arm)
+        if ready is None:
+            return None
+        start = q.copy()
+        start[self._finger_q[arm]] = ready[self._finger_q[arm]] = FINGERS_CLOSED
+        if self._clearance.along(start, ready, arm, None, ignore).distance < MIN_CLEARANCE:
+            return None
+        return ready
 
     def _key(self, q0, q1, arm) -> tuple[bytes, bytes]:
         k = self._planner.arm_indices(arm)
@@ -586,7 +698,8 @@ class DualArmController(LeafSystem):
         ends = [self._planner.tcp_pose(q, arm).translation() for q in (q0, q1)]
         middle = (ends[0] + ends[1]) / 2 + [0.0, 0.0, raise_by]
         try:
-            qm = self._planner.solve(arm, top_down(middle), (q0 + q1) / 2, near_seed=True).q
+            qm = self._planner.solve(arm, top_down(middle), (q0 + q1) / 2, near_seed=True,
+                                     fallback=False).q
         except UnreachableTarget:
             return None
         first = self._bisect(arm, q0, qm, clear, depth + 1)
@@ -606,11 +719,43 @@ class DualArmController(LeafSystem):
             holds += tuple(self._clearance.observe(self._poses.Eval(context)))
         return holds
 
+    def _initialize(self, context, state):
+        s: ControllerState = context.get_abstract_state(self._state).get_value()
+        state.get_mutable_abstract_state(self._state).set_value(
+            replace(s, q=self._measured_q(context), progress_t=context.get_time()))
+
+    def _desired(self, context, output):
+        s: ControllerState = context.get_abstract_state(self._state).get_value()
+        q = (self._measured_q(context) if s.q is None else s.q).copy()   # before initialization
+        v = np.zeros_like(q)
+        if s.motion is not None:
+            q, v = s.motion.sample_at(_progress(s, context.get_time()))
+            v = v * s.rate
+        for k, arm in enumerate(ARMS):
+            q[self._finger_q[arm]] = s.fingers[k]
+            v[self._finger_q[arm]] = 0.0
+        output.SetFromVector(np.concatenate([q[self._act_q], v[self._act_q]]))
+
+    def _rate(self, s: ControllerState, context) -> float:
+        """How fast to play the motion back until the next update: 1, or slower while
+        the moving TCP is near either of the person's palms."""
+        if s.motion is None or not self._poses.HasValue(context):
+            return 1.0
+        arm = s.steps[s.index].arm
+        q, v = s.motion.sample_at(s.progress)
+        here = self._planner.tcp_pose(q, arm).translation()
+        poses = self._poses.Eval(context)
+        if min(np.linalg.norm(poses[h].translation() - here) for h in self._hand_bodies) > \
+                NEAR_HAND + SLOW_MARGIN:
+            return 1.0
+        h = 1e-3
+        speed = np.linalg.norm(self._planner.tcp_pose(q + h * v, arm).translation() - here) / h
+        return 1.0 if speed <= SLOW_SPEED else SLOW_SPEED / speed
+
     def _update(self, context, state):
         t = context.get_time()
         s: ControllerState = context.get_abstract_state(self._state).get_value()
-        if s.q is None:
-            s = replace(s, q=self._measured_q(context))
+        s = replace(s, progress=_progress(s, t), progress_t=t)
         command: PolicyCommand = self._command.Eval(context)
         busy = s.index < len(s.steps)
         if busy and not s.returning and command.placed != s.handled:
@@ -622,15 +767,7 @@ class DualArmController(LeafSystem):
             steps = self.plan_assistance(command.outcome, s.q, t, self._observe(context))
             s = replace(s, handled=command.placed, steps=tuple(steps), index=0, motion=None)
         s = self._advance(s, t, context)
-        state.get_mutable_abstract_state(self._state).set_value(s)
-        q = s.q.copy()
-        v = np.zeros_like(q)
-        if s.motion is not None:
-            q, v = s.motion.sample(t)
-        for k, arm in enumerate(ARMS):
-            q[self._finger_q[arm]] = s.fingers[k]
-            v[self._finger_q[arm]] = 0.0
-        state.get_mutable_discrete_state().set_value(np.concatenate([q[self._act_q], v[self._act_q]]))
+        state.get_mutable_abstract_state(self._state).set_value(replace(s, rate=self._rate(s, context)))
 
     def _abort(self, s: ControllerState, t: float, person_holds=()) -> ControllerState:
         """The observed state moved on during a delivery (the person did something else):
@@ -640,12 +777,13 @@ class DualArmController(LeafSystem):
         like a delivery's."""
         step = s.steps[s.index]
         if s.motion is not None:       # stop where the arm is, not where the move began
-            s = replace(s, q=s.motion.sample(t)[0], motion=None)
+            s = replace(s, q=s.motion.sample_at(s.progress)[0], motion=None)
         ignore = frozenset(o for o in person_holds if o)
         offers, steps, q = list(s.offers), [], s.q
         for arm in (step.arm, other_arm(step.arm)):
             k = ARMS.index(arm)
-            offer, held, back = offers[k], s.held[k], step.back if arm == step.arm else ()
+            offer, held, back = offers[k], s.held[k], step.back if arm == step.arm else \
+                _last_back(s.steps[: s.index], arm)
             if offer is not None and offer.since is not None:    # the person has it
                 held = None
             elif offer is not None:
@@ -727,10 +865,9 @@ class DualArmController(LeafSystem):
                         s = replace(s, targets=tuple(targets))
                     fingers = list(s.fingers)
                     fingers[arm_k] = step.fingers
-                    s = replace(s, motion=Motion.timed(s.q, step.q, t, self._velocity_limits,
-                                                       via=step.via),
-                                fingers=tuple(fingers))
-                if t < s.motion.t1:
+                    s = replace(s, motion=self._retimer.motion(s.q, step.q, via=step.via),
+                                progress=0.0, progress_t=t, rate=1.0, fingers=tuple(fingers))
+                if s.progress < s.motion.duration:
                     return s
                 s = replace(s, q=step.q.copy(), motion=None, index=s.index + 1)
             elif step.kind == "grasp":

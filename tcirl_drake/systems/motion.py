@@ -1,4 +1,5 @@
-"""Joint-space motions for the systems that drive the plant's PD targets.
+"""Smooth-step joint-space motions: the simulated person's hands (the robot's arms move
+along Toppra-timed ArmMotions, see arm_motion.py).
 
 A ``Motion`` goes from q0 to q1, straight or through ``via`` waypoints (a polyline in
 joint space), along one smooth-step profile s(t) = 3t^2 - 2t^3, whose peak speed is 1.5

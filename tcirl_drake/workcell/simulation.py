@@ -32,7 +32,7 @@ from tcirl_drake.systems.policy import PolicyCommand, TcirlPolicy
 from tcirl_drake.systems.safety_monitor import SafetyMonitor
 from tcirl_drake.systems.scene import SceneIndex
 from tcirl_drake.systems.simulated_human import HANDS, SimulatedHuman
-from tcirl_drake.systems.swept_clearance import SweptClearance
+from tcirl_drake.systems.planning_model import PlanningModel
 from tcirl_drake.task.grid import AssemblyGrid
 
 
@@ -65,6 +65,17 @@ class Workcell:
             self.estimator.GetMyContextFromRoot(self.context))
 
 
+def delivery_controller(station: Station, seed: int) -> DualArmController:
+    """The DualArmController of ``station``, with its planner and path check."""
+    scene = SceneIndex.of(station.plant, station.stock)
+    model = PlanningModel(station.directives, station.stock, {
+        o: grasp_offset("robot_left", info) for o, info in scene.objects.items()}, scene.object_bodies)
+    planner = ArmPlanner(YUMI_POSE, seed=seed, model=model)
+    return DualArmController(station.plant, planner,
+                             {item.id: GRASP_TCP_HEIGHT for item in station.stock},
+                             clearance=model)
+
+
 def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *,
                    model: ExtendedTaskModel | None = None, fixed_command: PolicyCommand | None = None,
                    fetch_all: bool = False, human_first: int = 2, meshcat=None,
@@ -84,11 +95,7 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
             sensor_config.dropout_rate, sensor_config.misidentification_rate, seed, rest))
         estimator = builder.AddNamedSystem("assembly_state_estimator", AssemblyStateEstimator(
             scene, grid, scenario.workcell.grid_placement(), rest))
-        planner = ArmPlanner(YUMI_POSE, seed=seed)
-        clearance = SweptClearance(YUMI_POSE, scene, {
-            o: grasp_offset("robot_left", info) for o, info in scene.objects.items()})
-        controller = builder.AddNamedSystem("dual_arm_controller", DualArmController(
-            plant, planner, {k: GRASP_TCP_HEIGHT for k in rest}, clearance=clearance))
+        controller = builder.AddNamedSystem("dual_arm_controller", delivery_controller(station, seed))
         shoulders = hand_origins(plant)
         home = np.array([HAND_HOME[a] for _ in HANDS for a in ("x", "y", "z")])
         person = builder.AddNamedSystem("simulated_human", SimulatedHuman(

@@ -107,6 +107,7 @@ class Station:
     grid: AssemblyGrid
     object_bodies: dict[str, object] = field(default_factory=dict)
     grasp_constraints: dict[tuple[str, str], object] = field(default_factory=dict)
+    directives: ModelDirectives | None = None      # what the plant was built from
 
     def initialize(self, root_context) -> None:
         """Put a new diagram context in the starting state: nothing is held."""
@@ -230,7 +231,8 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
     catalogue = workcell.catalogue()
     stock = workcell.stack_placement().stock(catalogue)
     robot_url = model_file_url(workcell.robot_model, scenario.folder)
-    ProcessModelDirectives(directives(stock, robot_url), plant, parser)
+    workcell_directives = directives(stock, robot_url)
+    ProcessModelDirectives(workcell_directives, plant, parser)
     _register_grid_cells(plant, scenario, grid)
     constraints = _add_grasp_constraints(plant, stock)
     _set_gains(plant)
@@ -240,7 +242,8 @@ def build_station(scenario: Scenario, meshcat=None, grid: AssemblyGrid | None = 
     bodies = {item.id: plant.GetBodyByName(object_body_name(item.info),
                                            plant.GetModelInstanceByName(item.id))
               for item in stock}
-    station = Station(None, plant, scene_graph, meshcat, stock, grid, bodies, constraints)
+    station = Station(None, plant, scene_graph, meshcat, stock, grid, bodies, constraints,
+                      workcell_directives)
     if add_systems is None:
         for name in ("yumi", "human"):
             model = plant.GetModelInstanceByName(name)

@@ -1,4 +1,5 @@
-"""SweptClearance and the controller's use of it, on the real station geometry."""
+"""The PlanningModel (Drake's SceneGraphCollisionChecker on the workcell) and the
+controller's use of it, on the real station geometry."""
 
 import numpy as np
 import pytest
@@ -11,8 +12,8 @@ from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_stat
 from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
 from tcirl_drake.systems.dual_arm_controller import (MIN_CLEARANCE, DualArmController,
                                                      handover_point, ready_point)
+from tcirl_drake.systems.planning_model import PlanningModel
 from tcirl_drake.systems.scene import SceneIndex
-from tcirl_drake.systems.swept_clearance import SweptClearance
 
 PAPER_4X3 = "scenarios/paper_4x3.yaml"
 
@@ -22,11 +23,16 @@ def station():
     return build_station(load_scenario(PAPER_4X3))
 
 
+def planning_model(station) -> PlanningModel:
+    scene = SceneIndex.of(station.plant, station.stock)
+    return PlanningModel(station.directives, station.stock,
+                         {o: grasp_offset("robot_left", info) for o, info in scene.objects.items()},
+                         scene.object_bodies)
+
+
 @pytest.fixture(scope="module")
 def clearance(station):
-    scene = SceneIndex.of(station.plant, station.stock)
-    checker = SweptClearance(YUMI_POSE, scene, {o: grasp_offset("robot_left", info)
-                                                for o, info in scene.objects.items()})
+    checker = planning_model(station)
     context = station.create_context()
     checker.observe(station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(context)))
@@ -35,14 +41,21 @@ def clearance(station):
 
 # A planner per test: its random IK restarts then do not depend on which tests ran before.
 @pytest.fixture
-def planner():
-    return ArmPlanner(YUMI_POSE, seeds=4)
+def planner(clearance):
+    return ArmPlanner(YUMI_POSE, model=clearance)
 
 
 @pytest.fixture
 def at_ready(planner):
     q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
     return planner.solve("left", top_down(ready_point("left")), q).q
+
+
+def _fingers_as_commanded(controller, q, step):
+    """q with the moving arm's fingers as the step commands them from its start."""
+    q = q.copy()
+    q[controller._finger_q[step.arm]] = step.fingers
+    return q
 
 
 def _slot(station, object_id):
@@ -69,9 +82,14 @@ def test_what_the_gripper_carries_is_checked_against_the_other_objects(station, 
     empty = clearance.along(grasp, lifted, "left", ignore=frozenset({"fastener_hex_2"}))
     carrying = clearance.along(grasp, lifted, "left", held="fastener_hex_2")
     assert empty.distance > 0.01 and carrying.distance > 0.01   # straight up: clear
-    handover = planner.solve("left", top_down(handover_point("left")), at_ready).q
-    swept = clearance.along(grasp, handover, "left", held="fastener_hex_2")
-    assert swept.distance < 0 and swept.what.startswith(("fastener", "part"))
+    # carried low over the neighbouring slot, the fastener goes through the neighbour
+    nx, ny, _ = _slot(station, "fastener_hex_3")
+    over = planner.solve("left", top_down((nx, ny, GRASP_TCP_HEIGHT + 0.02)), lifted).q
+    swept = clearance.along(lifted, over, "left", held="fastener_hex_2")
+    assert swept.distance < 0 and swept.what == "fastener_hex_3"
+    # the carried fastener, 1.5 cm below the fingertips, comes closer than the fingers
+    empty = clearance.along(lifted, over, "left", ignore=frozenset({"fastener_hex_2"}))
+    assert swept.distance < empty.distance - 0.005
 
 
 def test_every_segment_of_a_planned_delivery_keeps_its_clearance(station, clearance, planner,
@@ -86,6 +104,7 @@ def test_every_segment_of_a_planned_delivery_keeps_its_clearance(station, cleara
     for step in steps:
         if step.kind == "move":
             held = step.object_id or None
+            q = _fingers_as_commanded(controller, q, step)
             for p in (*step.via, step.q):          # a re-routed move passes its waypoints
                 c = clearance.along(q, p, step.arm, held, frozenset({"fastener_hex_2"}))
                 assert c.distance >= MIN_CLEARANCE, (step, c)
@@ -114,7 +133,6 @@ def test_a_lift_retraces_the_waypoints_of_a_descent_that_had_to_be_split(station
 def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station, clearance,
                                                                         planner, at_ready):
     from tcirl_drake.systems.dual_arm_controller import TRANSIT_HEIGHT, ControllerState
-    from tcirl_drake.systems.motion import Motion
     controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
                                    clearance=clearance)
     kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
@@ -122,11 +140,12 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
     steps = controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
     k = [s.kind for s in steps].index("grasp") - 1            # the last move down
     before = steps[k - 1].q
-    motion = Motion.timed(before, steps[k].q, 10.0, controller._velocity_limits)
+    motion = controller._retimer.motion(before, steps[k].q)
     t = 10.0 + motion.duration / 2
-    s = ControllerState(steps=tuple(steps), index=k, motion=motion, q=before)
+    s = ControllerState(steps=tuple(steps), index=k, motion=motion, q=before,
+                        progress=motion.duration / 2, progress_t=t)
     aborted = controller._abort(s, t)
-    now = motion.sample(t)[0]
+    now = motion.sample_at(motion.duration / 2)[0]
     np.testing.assert_array_equal(aborted.q, now)            # no jump back to the move's start
     first = aborted.steps[0]
     assert first.kind == "move" and first.arm == "left"
@@ -134,8 +153,9 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
     q = now
     for step in aborted.steps:
         assert step.kind == "move"
+        q = _fingers_as_commanded(controller, q, step)
         for p in (*step.via, step.q):
-            assert clearance.along(q, p, "left", None, frozenset(),
+            assert clearance.along(q, p, step.arm, None, frozenset(),
                                    {"fastener_hex_2": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
             q = p
     assert aborted.returning and aborted.index == 0
@@ -144,8 +164,7 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
 def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(station, planner,
                                                                               at_ready):
     scene = SceneIndex.of(station.plant, station.stock)
-    checker = SweptClearance(YUMI_POSE, scene, {o: grasp_offset("robot_left", info)
-                                                for o, info in scene.objects.items()})
+    checker = planning_model(station)
     poses = list(station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context())))
     # a neighbour knocked onto the target: every way down to it goes through the neighbour
@@ -161,7 +180,7 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
     assert controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0) == []
     object_id, arm, reason = controller.failures[0]
     assert (object_id, arm) == ("fastener_hex_2", "left")
-    assert "the left arm would pass" in reason and "mm into fastener_hex_3" in reason
+    assert "the left arm cannot reach" in reason and "fastener_hex_3" in reason
     assert "the right arm" in reason
     assert controller.plans == [] and controller.tight == []
     # put back where it was, the same delivery is planned and keeps clear
@@ -173,8 +192,7 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
 
 def test_objects_seen_off_the_desk_are_reported_as_held(station):
     scene = SceneIndex.of(station.plant, station.stock)
-    checker = SweptClearance(YUMI_POSE, scene, {o: grasp_offset("robot_left", info)
-                                                for o, info in scene.objects.items()})
+    checker = planning_model(station)
     poses = list(station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context())))
     assert checker.observe(poses) == frozenset()             # everything rests on the desk
@@ -229,7 +247,7 @@ def test_the_moves_into_and_out_of_the_handover_pose_stay_on_its_ik_branch(stati
     between them swung the wrist for 8 s (paper_4x3, the right arm handing over on the
     person's right). Before the fix the first case changed a joint by 0.56 rad."""
     from tcirl_drake.systems.dual_arm_controller import BRANCH_JUMP
-    planner = ArmPlanner(YUMI_POSE, seeds=4)
+    planner = ArmPlanner(YUMI_POSE)
     q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
     q = planner.solve(arm, top_down(ready_point(arm)), q).q
     controller = DualArmController(station.plant, planner, {object_id: GRASP_TCP_HEIGHT})

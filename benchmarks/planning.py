@@ -1,0 +1,64 @@
+"""Wall time to plan one delivery, as the DualArmController plans it in a run.
+
+    python benchmarks/planning.py [--scenario scenarios/paper_4x3.yaml] [--limit N]
+
+For every object of the scenario's stack, with each arm and to each of the person's hands
+(``--limit`` takes every n-th of those cases), the controller plans the whole delivery
+(IK for every pose, the path check of every move) from both arms at their ready poses,
+with every object at its stack pose. Prints the median, 95th percentile and maximum of
+the wall time per delivery, how many were planned and how many reported unreachable,
+beside the targets (median 0.3 s, 95th percentile 1 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tcirl_drake.learning.assistance import Delivery
+from tcirl_drake.systems.arm_planner import top_down
+from tcirl_drake.systems.dual_arm_controller import ready_point
+from tcirl_drake.workcell.scenario import load_scenario
+from tcirl_drake.workcell.simulation import delivery_controller
+from tcirl_drake.workcell.station import build_station
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_MEDIAN_S, TARGET_P95_S = 0.3, 1.0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper_4x3.yaml"))
+    parser.add_argument("--limit", type=int, default=1, help="take every n-th case")
+    args = parser.parse_args()
+    station = build_station(load_scenario(args.scenario))
+    controller = delivery_controller(station, seed=0)
+    poses = station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context()))
+    planner = controller.planner
+    q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(planner.plant.num_positions()), "left"), "right")
+    for arm in ("left", "right"):
+        q = planner.solve(arm, top_down(ready_point(arm)), q, "the ready pose").q
+    cases = [(item, arm, hand) for item in station.stock
+             for arm in ("left", "right") for hand in ("left", "right")][:: args.limit]
+    times, planned, skipped = [], 0, 0
+    for item, arm, hand in cases:
+        delivery = Delivery(item.id, item.kind, arm, 0.0, hand, item.position)
+        start = time.perf_counter()
+        plan = controller.plan_delivery(delivery, q, poses)
+        times.append(time.perf_counter() - start)
+        planned += plan is not None
+        skipped += plan is None
+    times = np.array(times)
+    print(f"{len(cases)} deliveries ({planned} planned, {skipped} reported unreachable) "
+          f"of {Path(args.scenario).name}")
+    print(f"  wall time per delivery: median {np.median(times):.3f} s (target {TARGET_MEDIAN_S} s), "
+          f"95th percentile {np.percentile(times, 95):.3f} s (target {TARGET_P95_S} s), "
+          f"max {times.max():.3f} s, total {times.sum():.1f} s")
+
+
+if __name__ == "__main__":
+    main()

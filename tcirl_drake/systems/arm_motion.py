@@ -1,0 +1,88 @@
+"""The robot's joint-space motions, timed by Drake's Toppra.
+
+An ``ArmMotion`` goes from q0 to q1, straight or through ``via`` waypoints (the polyline in
+joint space that the path check cleared). Each straight piece is retimed by ``Toppra``:
+time-optimal under the joint velocity limits (the YuMi's, from its model), a joint
+acceleration limit (ACCELERATION_LIMIT) and the TCP speed limit (TCP_SPEED_LIMIT, the
+YuMi's maximum), starting and ending at rest, so the arm stops at each waypoint and
+never jumps in velocity. ``sample_at(tau)`` gives (q, v) ``tau`` seconds into the motion
+for a desired-state port.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.multibody.optimization import CalcGridPointsOptions, Toppra
+from pydrake.trajectories import PathParameterizedTrajectory, PiecewisePolynomial
+
+from tcirl_drake.systems.immutable import Immutable
+
+# rad/s^2 for every arm joint. The YuMi's data give no joint acceleration limits, only 11
+# m/s^2 at the TCP, which at its 0.3-0.5 m from the shoulders is 20-35 rad/s^2; 5 rad/s^2
+# keeps the stiff joint PD within a few millimetres of the reference.
+ACCELERATION_LIMIT = 5.0
+TCP_SPEED_LIMIT = 1.5       # m/s, the YuMi's maximum TCP speed
+GRID_SEGMENT = 0.05         # Toppra's grid: a point at least every this much of the path
+
+
+@dataclass(frozen=True)
+class ArmMotion(Immutable):
+    q0: np.ndarray
+    q1: np.ndarray
+    pieces: tuple = ()              # one Toppra-timed trajectory per straight piece
+    starts: tuple = (0.0,)          # when each piece begins (s into the motion)
+    duration: float = 0.0
+
+    def sample_at(self, tau: float) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v) ``tau`` seconds into the motion (before it: q0; after it: q1, at rest)."""
+        if not self.pieces or tau >= self.duration:
+            return self.q1.copy(), np.zeros_like(self.q1)
+        tau = max(tau, 0.0)
+        k = int(np.searchsorted(self.starts, tau, side="right")) - 1
+        piece = self.pieces[k]
+        local = min(tau - self.starts[k], piece.end_time())
+        return piece.value(local).ravel(), piece.EvalDerivative(local, 1).ravel()
+
+
+class Retimer:
+    """Makes ArmMotions for one plant (the planner's: the YuMi's 18 positions)."""
+
+    def __init__(self, plant, tcp_frames, velocity_limits: np.ndarray,
+                 acceleration_limit: float = ACCELERATION_LIMIT,
+                 tcp_speed_limit: float = TCP_SPEED_LIMIT):
+        self._plant = plant
+        self._tcp_frames = list(tcp_frames)
+        self._velocity = np.asarray(velocity_limits, float)
+        self._acceleration = np.full(plant.num_positions(), acceleration_limit)
+        self._tcp_speed = tcp_speed_limit
+
+    def motion(self, q0, q1, via=()) -> ArmMotion:
+        points = [np.asarray(p, float) for p in (q0, *via, q1)]
+        pieces, starts, t = [], [], 0.0
+        for a, b in zip(points, points[1:]):
+            if np.max(np.abs(b - a)) < 1e-9:
+                continue
+            piece = self._retimed(a, b)
+            pieces.append(piece)
+            starts.append(t)
+            t += piece.end_time()
+        return ArmMotion(points[0], points[-1], tuple(pieces), tuple(starts) or (0.0,), t)
+
+    def _retimed(self, a: np.ndarray, b: np.ndarray) -> PathParameterizedTrajectory:
+        path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.column_stack([a, b]))
+        options = CalcGridPointsOptions()
+        options.max_seg_length = GRID_SEGMENT
+        options.min_points = 10
+        toppra = Toppra(path, self._plant, Toppra.CalcGridPoints(path, options))
+        toppra.AddJointVelocityLimit(-self._velocity, self._velocity)
+        toppra.AddJointAccelerationLimit(-self._acceleration, self._acceleration)
+        for frame in self._tcp_frames:
+            toppra.AddFrameTranslationalSpeedLimit(frame, self._tcp_speed)
+        s = toppra.SolvePathParameterization()
+        if s is None:     # Toppra found no parameterization: the move at the slowest limit
+            duration = float(np.max(np.abs(b - a) / (0.5 * self._velocity))) * 1.5
+            s = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+                [0.0, duration], np.array([[0.0, 1.0]]), np.zeros(1), np.zeros(1))
+        return PathParameterizedTrajectory(path, s)
