@@ -128,3 +128,74 @@ def test_noisy_tracker_still_gives_the_paper_constraints(paper_person, catalogue
         assert run.record.counts() == {"prediction": (10, 10), "pick": (20, 20),
                                        "handover": (20, 20)}
         assert not run.model.c_obj.unknown
+
+
+@pytest.mark.parametrize("collab, tied", [(AssemblyGrid(4, 3), [1, 4, 7, 10]),
+                                          (AssemblyGrid(2, 5), [2, 7])])
+def test_a_tied_column_is_offered_only_what_one_of_its_neighbours_showed(catalogue, collab, tied):
+    """Taught with yellow parts in the left column and blue in the right, a middle column is
+    equally near both: the robot offers it yellow or blue, never red (a colour no
+    demonstration showed), and the extension lists it with both."""
+    from tcirl_drake.learning.scripted import ScriptedPerson
+    from tcirl_drake.task import WorkingStyle
+    from tcirl_drake.task.rules import AttributeRule, AttributeRules
+    person = ScriptedPerson(WorkingStyle("rows", "near_to_far", "right_to_left"), AttributeRules((
+        AttributeRule({"colour": "yellow"}, "left_half"),
+        AttributeRule({"colour": "blue"}, "right_half"))), tool_hand="left")
+    run = run_scripted(person, AssemblyGrid(2, 2), collab, catalogue,
+                       StackPlacement().stock(catalogue), DEFAULT_ARM_HOMES)
+    c_loc = run.extended.c_loc
+    assert c_loc.ambiguous == tied
+    for location in tied:
+        assert c_loc.alternatives[location] == [{"colour": "yellow"}, {"colour": "blue"}]
+        assert c_loc.describe(location) == "colour yellow or colour blue"
+    offered = [s.outcome.part.kind.get("colour") for s in run.record.steps
+               if isinstance(s.outcome, Assistance)]
+    assert offered and "red" not in offered
+    middle = [s.outcome.part.kind.get("colour") for s in run.record.steps
+              if isinstance(s.outcome, Assistance) and s.predicted in tied]
+    assert middle and set(middle) <= {"yellow", "blue"}
+
+
+def test_the_persons_part_in_a_tied_column_decides_the_rest_of_that_column(catalogue):
+    """4 x 3 worked in columns from the person's right (column 3), near to far: the person
+    fills column 3, then places column 2's nearest cell (location 10) with blue themself;
+    from then on the robot offers blue for the rest of column 2, and at most that first
+    cell of the line (which the robot offered before any evidence) can have been wrong."""
+    from tcirl_drake.learning.scripted import ScriptedPerson
+    from tcirl_drake.task import WorkingStyle
+    from tcirl_drake.task.rules import AttributeRule, AttributeRules
+    rules = AttributeRules((AttributeRule({"colour": "yellow"}, "left_half"),
+                            AttributeRule({"colour": "blue"}, "right_half")))
+    teacher = ScriptedPerson(WorkingStyle("columns", "near_to_far", "right_to_left"), rules,
+                             tool_hand="left")
+    # collaborating, the person wants blue in the middle column too
+    blue_middle = AttributeRules((AttributeRule({"colour": "yellow"}, "all", cols=(1,)),
+                                  AttributeRule({"colour": "blue"}, "all", cols=(2, 3))))
+    person = ScriptedPerson(teacher.style, blue_middle, tool_hand="left")
+    grid = AssemblyGrid(4, 3)
+    from tcirl_drake.task import paper_catalogue
+    plenty = paper_catalogue(parts_per_kind=3, fasteners_per_type=5)   # 9 blue parts
+    run = run_scripted(teacher, AssemblyGrid(2, 2), grid, plenty,
+                       StackPlacement(slots_per_row=14).stock(plenty), DEFAULT_ARM_HOMES,
+                       human_first=5, collaborator=person)
+    assert run.record.initial == (11, 8, 5, 2, 10)      # column 3, then the middle's first
+    middle = {s.predicted: s.outcome.part.kind.get("colour") for s in run.record.steps
+              if isinstance(s.outcome, Assistance) and s.predicted in (1, 4, 7)}
+    assert middle == {7: "blue", 4: "blue", 1: "blue"}
+    assert run.record.belief_changes == [
+        "column 2: colour blue, from the person's part at 10 (2, 4) (placement 5)"]
+    # without the person's part at 10 nothing decides the column: the robot has to guess
+    undecided = run.extended.assist(7, StackPlacement(slots_per_row=14).stock(plenty), DEFAULT_ARM_HOMES)
+    assert undecided.part.kind.get("colour") in ("yellow", "blue")
+    # the report says so, in text and JSON
+    from tcirl_drake.runs.main_job import RunResult
+    from tcirl_drake.runs.report import run_report_json, run_report_text
+    result = RunResult(run.model, run.extended, run.record, [], {})
+    text = run_report_text(result, 0.0)
+    assert "1 (2, 1): colour yellow or colour blue" in text
+    assert "Learned during the collaboration: column 2: colour blue, from the person's part " \
+           "at 10 (2, 4) (placement 5)" in text
+    data = run_report_json("test", "scripted", result, 0.0)
+    assert data["extension"]["ambiguous"]["7"] == [{"colour": "yellow"}, {"colour": "blue"}]
+    assert data["collaboration"]["learned"] == run.record.belief_changes

@@ -11,7 +11,8 @@ what it could not decide instead of guessing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Mapping
 
 import numpy as np
 
@@ -279,13 +280,60 @@ class LocationConstraints:
     probability: list[dict[str, dict[str, float]]] = field(default_factory=list)  # eq. 12
     uncertain: list[UncertainConstraint] = field(default_factory=list)
     ambiguous: list[int] = field(default_factory=list)  # set by the extension, eq. 21
+    # set by the extension: for a location equally near clusters that disagree, the
+    # constraints of those clusters; a part must meet one of them (nothing nobody showed)
+    alternatives: dict[int, list[dict[str, str]]] = field(default_factory=dict)
+    # location -> which tie it is part of: the cells of one tied column (or row) share a key
+    tie_groups: dict[int, tuple] = field(default_factory=dict)
 
     def allows(self, location: int, part_kind: PartKind) -> bool:
-        return all(part_kind.get(a) == v for a, v in self.required[location].items())
+        def meets(rule):
+            return all(part_kind.get(a) == v for a, v in rule.items())
+        return meets(self.required[location]) and \
+            any(meets(rule) for rule in self.alternatives.get(location, [{}]))
+
+    def decided_by(self, placed_parts: Mapping[int, PartKind]) -> "LocationConstraints":
+        """C_loc with the parts the person placed in tied cells taken as evidence: a part
+        placed in a tied cell narrows the alternatives of every cell tied the same way (the
+        rest of a tied column, say) to those it meets. A part that meets none of them (a
+        mistake) decides nothing."""
+        if not self.alternatives:
+            return self
+        narrowed = dict(self.alternatives)
+        for location, kind in placed_parts.items():
+            if location not in self.alternatives:
+                continue
+            shown = [r for r in self.alternatives[location] if all(kind.get(a) == v for a, v in r.items())]
+            if not shown:
+                continue
+            for other, key in self.tie_groups.items():
+                if key == self.tie_groups[location]:
+                    narrowed[other] = [r for r in narrowed[other] if r in shown] or narrowed[other]
+        return replace(self, alternatives=narrowed)
+
+    def tie_decisions(self, order: list[int], placed_parts: Mapping[int, PartKind]) -> list[str]:
+        """In words, what each placement in a tied cell decided (the first in each tie
+        group that narrows it), in placement ``order``."""
+        out, decided = [], set()
+        for k, location in enumerate(order):
+            key = self.tie_groups.get(location)
+            if key is None or key in decided or location not in placed_parts:
+                continue
+            before = self.decided_by({o: placed_parts[o] for o in order[:k] if o in placed_parts})
+            after = before.decided_by({location: placed_parts[location]})
+            if after.alternatives[location] != before.alternatives[location]:
+                decided.add(key)
+                where = f"{key[0]} {key[1]}" if key[0] != "cell" else self.grid.label(location)
+                out.append(f"{where}: {after.describe(location)}, from the person's part at "
+                           f"{self.grid.label(location)} (placement {k + 1})")
+        return out
 
     def describe(self, location: int) -> str:
-        req = self.required[location]
-        return ", ".join(f"{a} {v}" for a, v in sorted(req.items())) or "any part"
+        def words(rule):
+            return ", ".join(f"{a} {v}" for a, v in sorted(rule.items()))
+        if location in self.alternatives:
+            return " or ".join(words(r) or "any part" for r in self.alternatives[location])
+        return words(self.required[location]) or "any part"
 
 
 def learn_location_constraints(logs: list[DemonstrationLog], p_he: float) -> LocationConstraints:

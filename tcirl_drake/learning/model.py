@@ -81,9 +81,12 @@ class ExtendedTaskModel:
         """Eq. 23 from the state after ``placed``: the next location, or END (-1)."""
         return self.planner.choose_after(placed)
 
-    def assist(self, location: int, stock: Stock,
-               arm_homes: Mapping[str, tuple]) -> Assistance | NoAssistance:
-        return generate_assistance(location, self.c_loc, self.model.c_obj, self.model.c_hand,
+    def assist(self, location: int, stock: Stock, arm_homes: Mapping[str, tuple],
+               placed_parts: Mapping[int, PartKind] | None = None) -> Assistance | NoAssistance:
+        """Sec. IV-B for ``location``; ``placed_parts`` (location -> the kind the person
+        placed there in this task) decides tied cells (``LocationConstraints.decided_by``)."""
+        c_loc = self.c_loc.decided_by(placed_parts) if placed_parts else self.c_loc
+        return generate_assistance(location, c_loc, self.model.c_obj, self.model.c_hand,
                                    stock, arm_homes)
 
 

@@ -57,8 +57,9 @@ def extension_text(extended: ExtendedTaskModel) -> str:
         cells = [extended.c_loc.describe(grid.index(col, row)) for col in range(1, grid.cols + 1)]
         lines.append(f"    row {row}: " + " | ".join(cells))
     if extended.c_loc.ambiguous:
-        lines.append("    equally near to clusters that disagree (only shared attributes kept): "
-                     + ", ".join(grid.label(k) for k in extended.c_loc.ambiguous))
+        lines.append("    equally near to demonstrated locations that disagree (a part there "
+                     "meets one of theirs): " + "; ".join(
+                         f"{grid.label(k)}: {extended.c_loc.describe(k)}" for k in extended.c_loc.ambiguous))
     return "\n".join(lines)
 
 
@@ -149,6 +150,7 @@ def run_report_text(result, elapsed_s: float) -> str:
              table1_text(grid, record.steps, record.final_placed)]
     if record.stopped_reason:
         lines.append(f"Stopped: {record.stopped_reason}")
+    lines += [f"Learned during the collaboration: {change}" for change in record.belief_changes]
     lines += ["", "Table III counts: " + counts_text(record.counts())]
     lines += [f"Arms: {note}" for note in result.notes]
     if result.safety is not None:
@@ -163,11 +165,15 @@ def run_report_json(source: str, mode: str, result, elapsed_s: float) -> dict[st
     record, grid = result.record, result.extended.grid
     return plain({
         "scenario": source, "mode": mode, "model": model_json(result.model),
+        "extension": {"grid": str(grid), "c_loc": [dict(r) for r in result.extended.c_loc.required],
+                      "ambiguous": {str(k): [dict(r) for r in result.extended.c_loc.alternatives[k]]
+                                    for k in result.extended.c_loc.ambiguous}},
         "collaboration": {"grid": str(grid), "initial": list(record.initial),
                           "table1": table1_rows(grid, record.steps),
                           "final": list(record.final_placed),
                           "final_parts": record.final_parts,
                           "stopped": record.stopped_reason,
+                          "learned": list(record.belief_changes),
                           "counts": {k: list(v) for k, v in record.counts().items()}},
         "arms": list(result.notes),
         "safety": None if result.safety is None else [

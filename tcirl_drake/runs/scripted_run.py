@@ -50,6 +50,7 @@ class CollaborationRecord:
     steps: list[AssistStep] = field(default_factory=list)
     final_placed: tuple[int, ...] = ()
     final_parts: dict[int, str] = field(default_factory=dict)   # location -> part (simulated)
+    belief_changes: list[str] = field(default_factory=list)      # what placements decided
     stopped_reason: str | None = None
 
     def counts(self) -> dict[str, tuple[int, int]]:
@@ -76,8 +77,9 @@ def collaborate(extended: ExtendedTaskModel, person: ScriptedPerson, stock: Stoc
     grid = extended.grid
     order = person.style.placement_order(grid)
     placed = list(order[:human_first])
+    parts = {}                # location -> the part kind placed there (what the robot sees)
     for location in placed:  # the person's own parts and fasteners for the first placements
-        _take_own(stock, person, grid, location)
+        parts[location] = _take_own(stock, person, grid, location)
     record = CollaborationRecord(grid, tuple(placed))
     while len(placed) < grid.n:
         predicted = extended.predict(placed)
@@ -86,7 +88,8 @@ def collaborate(extended: ExtendedTaskModel, person: ScriptedPerson, stock: Stoc
         if rng is not None and person.deviation_rate and others and \
                 rng.random() < person.deviation_rate:
             wanted = others[rng.integers(len(others))]
-        outcome = extended.assist(predicted, stock, arm_homes) if predicted != END else None
+        seen = {k: kind for k, kind in parts.items() if kind is not None}
+        outcome = extended.assist(predicted, stock, arm_homes, seen) if predicted != END else None
         step = AssistStep(tuple(placed), predicted, wanted, outcome)
         record.steps.append(step)
         if isinstance(outcome, Assistance):
@@ -98,26 +101,32 @@ def collaborate(extended: ExtendedTaskModel, person: ScriptedPerson, stock: Stoc
             if step.part_correct and step.tool_correct:
                 stock.take(part.id)
                 stock.take(tool.id)
+                parts[wanted] = part.kind
             else:
-                _take_own(stock, person, grid, wanted)
+                parts[wanted] = _take_own(stock, person, grid, wanted)
         elif isinstance(outcome, NoAssistance):
             record.stopped_reason = outcome.reason
             break
         else:
-            _take_own(stock, person, grid, wanted)
+            parts[wanted] = _take_own(stock, person, grid, wanted)
         placed.append(wanted)
     record.final_placed = tuple(placed)
+    record.belief_changes = extended.c_loc.tie_decisions(
+        placed, {k: kind for k, kind in parts.items() if kind is not None})
     return record
 
 
-def _take_own(stock: Stock, person: ScriptedPerson, grid: AssemblyGrid, location: int) -> None:
+def _take_own(stock: Stock, person: ScriptedPerson, grid: AssemblyGrid, location: int):
+    """The person takes a part that fits ``location`` and its fastener from the stock;
+    returns the part's kind (None: none left, the person uses one of their own)."""
     part = next((p for p in stock.parts() if person.rules.allows(grid, location, p.kind)), None)
     if part is None:
-        return
+        return None
     stock.take(part.id)
     tool = next((t for t in stock.tools() if person.fits(part.kind, t.kind)), None)
     if tool is not None:
         stock.take(tool.id)
+    return part.kind
 
 
 @dataclass

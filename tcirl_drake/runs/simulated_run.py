@@ -230,6 +230,9 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
     record.initial = tuple(placed[:first])
     record.final_placed = tuple(placed)
     record.final_parts = dict(workcell.task_state().parts)
+    objects = {item.id: item.info for item in workcell.station.stock}
+    record.belief_changes = extended.c_loc.tie_decisions(
+        list(placed), {k: objects[o].kind for k, o in record.final_parts.items()})
     if len(placed) < grid.n and record.stopped_reason is None:
         record.stopped_reason = (f"the time limit of {grid.n * SECONDS_PER_PLACEMENT:.0f} s "
                                  f"simulated was reached with {len(placed)} of {grid.n} placed")

@@ -67,14 +67,15 @@ class TcirlPolicy(LeafSystem):
                 if o not in settled and not self._on_slot(o, poses)]
 
     def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
-        key = (task.placed, tuple(item.id for item in stock))
+        key = (task.placed, task.parts, tuple(item.id for item in stock))
         if key not in self._memo:
             if len(task.placed) < self._first:
                 command = PolicyCommand(task.placed, None)
             else:
                 prediction = self._model.predict(list(task.placed))
+                placed_parts = {k: self._scene.objects[o].kind for k, o in task.parts}
                 outcome = None if prediction == END else \
-                    self._model.assist(prediction, stock, self._homes)
+                    self._model.assist(prediction, stock, self._homes, placed_parts)
                 command = PolicyCommand(task.placed, prediction, outcome)
             self._memo[key] = command
         return self._memo[key]
