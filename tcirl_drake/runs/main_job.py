@@ -142,7 +142,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
 
 
 def arm_paths_text(controller) -> str:
-    """What the swept-path check did in words: moves re-routed, and any it could not clear."""
+    """What the path check did in words: moves re-routed, and any it could not clear."""
     from tcirl_drake.systems.dual_arm_controller import MIN_CLEARANCE
     text = (f"arm paths: {len(controller.detours)} moves re-routed to keep "
             f"{MIN_CLEARANCE * 1e3:.0f} mm from objects and the other arm")

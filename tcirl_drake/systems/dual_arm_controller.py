@@ -115,7 +115,7 @@ def _points_down(X: RigidTransform) -> bool:
 
 
 def _obstacles_along(steps, elsewhere: frozenset[str], target: str):
-    """Each step with the objects the swept check must ignore at it (``elsewhere``, and
+    """Each step with the objects the path check must ignore at it (``elsewhere``, and
     what the plan has let go of or held out so far: not where the checker saw them), and
     the allowance for ``target`` (touching, until the plan has let go of it)."""
     away = set(elsewhere)
@@ -164,7 +164,7 @@ class ControllerState(Immutable):
 
 
 class PathNote(NamedTuple):
-    """A move the swept check re-routed or could not clear."""
+    """A move the path check re-routed or could not clear."""
     t: float
     arm: str
     doing: str                     # "moving" or "carrying <object>"
@@ -176,7 +176,7 @@ class PathNote(NamedTuple):
 
 @dataclass
 class ClearedPlan:
-    """Steps after the swept check, the configuration they end in, the moves it re-routed
+    """Steps after the path check, the configuration they end in, the moves it re-routed
     and those it could not clear (see ``DualArmController.detours`` for the records)."""
     steps: list[Step]
     q: np.ndarray
@@ -204,7 +204,7 @@ class ClearedPlan:
 
 @dataclass
 class DeliveryPlan:
-    """One delivery after the swept check: ``fetch`` up to holding the object out,
+    """One delivery after the path check: ``fetch`` up to holding the object out,
     ``away`` from the person taking it back to the ready pose."""
     arm: str
     delivery: Delivery
@@ -364,7 +364,7 @@ class DualArmController(LeafSystem):
 
     def _plan_delivery(self, delivery: Delivery, q: np.ndarray, elsewhere: frozenset[str],
                        t: float) -> DeliveryPlan | None:
-        """One delivery, planned before anything moves: IK for every pose, then the swept
+        """One delivery, planned before anything moves: IK for every pose, then the path
         check (``_cleared``) of every move. The first candidate (``_candidates``) whose
         moves all keep clear of the objects is taken. When none does, the one that comes
         least close is, unless it would still push into an object by more than MAX_PUSH:
@@ -557,7 +557,7 @@ class DualArmController(LeafSystem):
             return None
         return again if _largest_step([again, pose]) <= BRANCH_JUMP else None
 
-    # ---------------------------------------------------------------- swept clearance
+    # ---------------------------------------------------------------- the path check
 
     def _cleared(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str], target: str,
                  t: float) -> ClearedPlan:
@@ -709,7 +709,7 @@ class DualArmController(LeafSystem):
     # ---------------------------------------------------------------- running
 
     def _observe(self, context) -> tuple:
-        """Before planning: the swept check sees the objects where they are now; returns
+        """Before planning: the path check sees the objects where they are now; returns
         the objects that will not be where they were seen: what the tracker says the
         person holds, and anything seen off the desk (something holds it that the
         tracker does not report; in a Table III run a fastener 16 cm up under a gripper
