@@ -223,7 +223,7 @@ class ArmPlanner:
             return None, None
         position_error, angle_error = self._errors(arm, X_WT, q)
         if clear is not None or self.model is not None:
-            clearance = clear(q) if clear is not None else self.model.robot_clear(q)
+            clearance = clear(q) if clear is not None else self.model.robot_clear(q, arm)
             if not clearance.ok:
                 return None, clearance
             distance = self.closest_distance(q)

@@ -195,13 +195,13 @@ class PlanningModel:
 
     # ------------------------------------------------------------- checks
 
-    def robot_clear(self, q: np.ndarray) -> Clearance:
-        """The YuMi at q against itself and the desk (no objects): the test an IK
-        solution passes when nothing more is asked."""
+    def robot_clear(self, q: np.ndarray, arm: str) -> Clearance:
+        """The YuMi at q against itself and the desk (no objects), named from ``arm``'s
+        side: the test an IK solution for ``arm`` passes when nothing more is asked."""
         full = self.full_q(q, objects=False)
         if self.checker.CheckConfigCollisionFree(full):
             return Clearance(math.inf)
-        return self._closest(full, full, "left", None)
+        return self._closest(full, full, arm, None)
 
     def clear_at(self, q: np.ndarray, arm: str, held: str | None = None,
                  ignore: frozenset[str] = frozenset(), allowance: dict[str, float] | None = None
