@@ -474,14 +474,18 @@ class DualArmController(LeafSystem):
         if model is None:
             return None, None
 
-        def fingers(q, opening):     # as they will be commanded (IK leaves them as it found them)
-            q = q.copy()
-            for a in ARMS:
-                q[self._finger_q[a]] = opening if a == arm else FINGERS_OPEN
-            return q
-        return (lambda q: model.clear_at(fingers(q, FINGERS_OPEN), arm, None, elsewhere,
+        fingers = self._as_commanded
+        return (lambda q: model.clear_at(fingers(q, arm, FINGERS_OPEN), arm, None, elsewhere,
                                          {what: MIN_CLEARANCE}),
-                lambda q: model.clear_at(fingers(q, FINGERS_HOLD), arm, what, elsewhere))
+                lambda q: model.clear_at(fingers(q, arm, FINGERS_HOLD), arm, what, elsewhere))
+
+    def _as_commanded(self, q: np.ndarray, arm: str, opening: float) -> np.ndarray:
+        """q with the fingers as a move of ``arm`` commands them: its own at ``opening``,
+        the other arm's open (IK leaves them as it found them)."""
+        q = q.copy()
+        for a in ARMS:
+            q[self._finger_q[a]] = opening if a == arm else FINGERS_OPEN
+        return q
 
     def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position,
                    elsewhere: frozenset[str] = frozenset()) -> list[Step]:
@@ -579,10 +583,8 @@ class DualArmController(LeafSystem):
             goal = step.q.copy()
             still = self._planner.arm_indices(other_arm(step.arm))
             goal[still] = q[still]
-            # the fingers as they will be commanded (IK leaves them as it found them)
-            for arm in ARMS:
-                opening = step.fingers if arm == step.arm else FINGERS_OPEN
-                q[self._finger_q[arm]] = goal[self._finger_q[arm]] = opening
+            q = self._as_commanded(q, step.arm, step.fingers)
+            goal = self._as_commanded(goal, step.arm, step.fingers)
             held = step.object_id if step.fingers == FINGERS_HOLD and step.object_id else None
             first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
             other = other_arm(step.arm)
