@@ -1,9 +1,9 @@
-"""Wall time to plan one delivery, as the DualArmController plans it in a run.
+"""Wall time to plan one delivery, as the DeliveryPlanner plans it in a run.
 
     python benchmarks/planning.py [--scenario scenarios/paper_4x3.yaml] [--limit N]
 
 For every object of the scenario's stack, with each arm and to each of the person's hands
-(``--limit`` takes every n-th of those cases), the controller plans the whole delivery
+(``--limit`` takes every n-th of those cases), the DeliveryPlanner plans the whole delivery
 (IK for every pose, the path check of every move) from both arms at their ready poses,
 with every object at its stack pose. Prints the median, 95th percentile and maximum of
 the wall time per delivery, how many were planned and how many reported unreachable,
@@ -20,7 +20,7 @@ import numpy as np
 
 from tcirl_drake.learning.assistance import Delivery
 from tcirl_drake.systems.arm_planner import top_down
-from tcirl_drake.systems.dual_arm_controller import ready_point
+from tcirl_drake.systems.delivery_planner import ready_point
 from tcirl_drake.workcell.scenario import load_scenario
 from tcirl_drake.workcell.simulation import delivery_controller
 from tcirl_drake.workcell.station import build_station
@@ -35,10 +35,10 @@ def main() -> None:
     parser.add_argument("--limit", type=int, default=1, help="take every n-th case")
     args = parser.parse_args()
     station = build_station(load_scenario(args.scenario))
-    controller = delivery_controller(station, seed=0)
+    deliveries = delivery_controller(station, seed=0).delivery_planner
     poses = station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context()))
-    planner = controller.planner
+    planner = deliveries.planner
     q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(planner.plant.num_positions()), "left"), "right")
     for arm in ("left", "right"):
         q = planner.solve(arm, top_down(ready_point(arm)), q, "the ready pose").q
@@ -48,7 +48,7 @@ def main() -> None:
     for item, arm, hand in cases:
         delivery = Delivery(item.id, item.kind, arm, 0.0, hand, item.position)
         start = time.perf_counter()
-        plan = controller.plan_delivery(delivery, q, poses)
+        plan = deliveries.plan_delivery(delivery, q, poses)
         times.append(time.perf_counter() - start)
         planned += plan is not None
         skipped += plan is None

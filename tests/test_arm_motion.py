@@ -6,8 +6,8 @@ import pytest
 
 from tcirl_drake.systems.arm_motion import ACCELERATION_LIMIT, TCP_SPEED_LIMIT
 from tcirl_drake.systems.arm_planner import top_down
-from tcirl_drake.systems.dual_arm_controller import (SLOW_SPEED, ControllerState, Step,
-                                                     handover_point, ready_point)
+from tcirl_drake.systems.delivery_planner import Step, handover_point, ready_point
+from tcirl_drake.systems.dual_arm_controller import SLOW_SPEED, ControllerState, Lane
 from tcirl_drake.workcell.scenario import load_scenario
 from tcirl_drake.workcell.simulation import delivery_controller
 from tcirl_drake.workcell.station import build_station
@@ -94,8 +94,8 @@ def test_near_a_hand_the_motion_is_played_back_at_the_reduced_speed(station, con
     speed = np.linalg.norm(np.diff(points, axis=0), axis=1) / np.diff(ts)
     fastest = int(np.argmax(speed))
     tau = ts[fastest]
-    s = ControllerState(steps=(Step("move", "left", handover),), index=0, motion=motion,
-                        q=ready, progress=tau, progress_t=0.0)
+    s = ControllerState(lanes=(Lane((Step("move", "left", handover),), motion=motion, progress=tau),
+                               Lane()), q=ready, progress_t=0.0)
     context = controller.CreateDefaultContext()
     body_poses = list(station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context())))
@@ -108,3 +108,88 @@ def test_near_a_hand_the_motion_is_played_back_at_the_reduced_speed(station, con
     rate = controller._rate(s, context)
     assert speed[fastest] > 2 * SLOW_SPEED and 0.0 < rate < 1.0
     assert rate * speed[fastest] <= SLOW_SPEED * 1.05
+
+
+def test_a_move_into_the_other_arms_way_waits_until_it_has_gone(controller, poses):
+    """The right arm in front of the robot, about to go back to its ready pose, and the
+    left arm about to cross over to the handover pose on the right's side, through where
+    the right arm is: the left arm waits (a time shift) until the right arm's motion has
+    taken it out of the way, and at every instant of both motions, on one time base, the
+    arms keep MIN_CLEARANCE."""
+    from dataclasses import replace
+    from tcirl_drake.systems.planning_model import MIN_CLEARANCE
+    p, clearance = controller.planner, controller.delivery_planner.clearance
+    sync, ready, _, _, across = poses
+    both_ready = p.solve("right", top_down(ready_point("right")), ready).q
+    in_front = p.solve("right", top_down((0.26, 0.02, 0.17)), both_ready).q
+    left_arm, right_arm = p.arm_indices("left"), p.arm_indices("right")
+    start = in_front.copy()
+    start[left_arm] = ready[left_arm]
+    crossing = controller._retimer.motion(start, np.where(np.isin(np.arange(18), left_arm), across, start))
+    standing = [start.copy() for _ in range(2)]
+    for q, tau in zip(standing, (crossing.duration / 2, crossing.duration)):
+        q[left_arm] = crossing.sample_at(tau)[0][left_arm]
+    assert clearance.arms_apart(standing).distance < MIN_CLEARANCE   # the right arm is in the way
+
+    s = ControllerState(lanes=(Lane((Step("move", "left", across),)),
+                               Lane((Step("move", "right", both_ready),))), q=start)
+    t, starts, motions = 0.0, {}, {}
+    while t < 10.0 and not all(lane.done for lane in s.lanes):
+        s = controller._advance(s, t, None)
+        for arm, lane in zip(("left", "right"), s.lanes):
+            if lane.motion is not None and arm not in starts:
+                starts[arm], motions[arm] = t, lane.motion
+        t = round(t + 0.02, 6)
+        s = replace(s, lanes=tuple(replace(lane, progress=lane.progress + 0.02) for lane in s.lanes))
+    assert all(lane.done for lane in s.lanes)
+    assert starts["right"] == 0.0 and starts["left"] > 0.0    # the left arm waited
+    assert [arm for _, arm, _ in s.waits] == ["left"]
+    qs = []
+    for t in np.arange(0.0, max(starts[a] + motions[a].duration for a in starts), 0.01):
+        q = start.copy()
+        q[left_arm] = motions["left"].sample_at(t - starts["left"])[0][left_arm]
+        q[right_arm] = motions["right"].sample_at(t - starts["right"])[0][right_arm]
+        qs.append(q)
+    assert clearance.arms_apart(qs).distance >= MIN_CLEARANCE
+    np.testing.assert_allclose(s.q[left_arm], across[left_arm])
+    np.testing.assert_allclose(s.q[right_arm], both_ready[right_arm])
+
+
+def test_two_arms_that_block_each_other_do_not_wait_for_ever(station, controller):
+    """Each arm picking from the other's side of the stack (paper_4x3's blue part by the
+    left arm, its square fastener by the right): from their ready poses, over the outer
+    columns, each arm's way down goes under the other. One tucks back into its home pose
+    and returns once the other has gone by, and both reach their handover poses (the
+    person taking each object held out)."""
+    from dataclasses import replace
+    from tcirl_drake.learning.assistance import Assistance, Delivery
+    deliveries = controller.delivery_planner
+    deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    stock = {i.id: i for i in station.stock}
+
+    def delivery(object_id, arm, hand):
+        return Delivery(object_id, stock[object_id].kind, arm, 0.0, hand, stock[object_id].position)
+    p = controller.planner
+    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
+    planned = deliveries.plan_assistance(Assistance(
+        9, delivery("part_blue_square_1", "left", "right"),
+        delivery("fastener_square_3", "right", "left")), q, 0.0)
+    assert [a for _, _, a, _ in planned.notes.plans] == ["left", "right"]
+    s = ControllerState(lanes=(Lane(planned.lanes[0]), Lane(planned.lanes[1])), q=q)
+    context = controller.CreateDefaultContext()
+    controller.GetInputPort("human_holds").FixValue(context, (None, None))   # nobody takes them
+    t, offered = 0.0, {}
+    while t < 30.0 and len(offered) < 2:
+        s = controller._advance(s, t, context)
+        for arm, lane in zip(("left", "right"), s.lanes):
+            if lane.step is not None and lane.step.kind == "wait_released":
+                offered.setdefault(arm, t)
+        controller.GetInputPort("human_holds").FixValue(context, tuple(
+            (o.object_id if o is not None else None) for o in s.offers))    # the person takes it
+        t = round(t + 0.02, 6)
+        s = replace(s, lanes=tuple(replace(lane, progress=lane.progress + 0.02) for lane in s.lanes))
+    assert set(offered) == {"left", "right"}, s.lanes
+    tucks = [step for lane in s.lanes for step in lane.steps
+             if step.kind == "move" and np.allclose(step.q, p.with_arm_at_sync(step.q, step.arm))]
+    assert tucks and s.waits

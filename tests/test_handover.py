@@ -11,7 +11,7 @@ from tcirl_drake.workcell.scenario import load_scenario
 from tcirl_drake.workcell.simulation import build_workcell, run
 from tcirl_drake.workcell.station import build_station
 from tcirl_drake.systems.arm_planner import ArmPlanner
-from tcirl_drake.systems.dual_arm_controller import DualArmController
+from tcirl_drake.systems.delivery_planner import DeliveryPlanner
 from tcirl_drake.systems.policy import PolicyCommand
 from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE
 from tcirl_drake.task import AssemblyGrid
@@ -53,11 +53,16 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     timing = run(workcell, done, max_time=60.0, progress=watch)
     assert timing["failed"] is None
     assert timing["simulated_s"] < 60.0, "the handover did not finish"
-    # The right arm is after the part before it grasps it, and after nothing once it has let go
-    # (what the safety monitor lets that gripper touch); then the same for the fastener.
-    assert ports[0] == ((None, "part_blue_square_1"), (None, None))
-    assert ports.index(((None, "part_blue_square_1"), (None, None))) < \
-        ports.index(((None, "part_blue_square_1"), (None, "part_blue_square_1")))
+    # Each arm is after its object before it grasps it, and after nothing once it has let go
+    # (what the safety monitor lets that gripper touch).
+    assert [(o, a) for _, o, a, _ in workcell.arm_notes().plans] == [
+        ("part_blue_square_1", "right"), ("fastener_square_1", "left")]
+    for k, object_id in enumerate(("fastener_square_1", "part_blue_square_1")):
+        seen = []
+        for handling, grasp in ports:
+            if (handling[k], grasp[k]) != (seen[-1] if seen else (None, None)):
+                seen.append((handling[k], grasp[k]))
+        assert seen == [(object_id, None), (object_id, object_id), (None, None)]
     assert ports[-1] == ((None, None), (None, None))
     # The monitor measured the run in the plant; whatever it found names bodies and times.
     for v in workcell.violations():
@@ -74,16 +79,14 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     # Each object went from its arm to the hand the person uses for it.
     assert [(o, g) for _, o, g in workcell.handovers] == [
         ("part_blue_square_1", "human_right"), ("fastener_square_1", "human_left")]
-    assert [(o, a) for _, o, a, _ in workcell.controller.plans] == [
-        ("part_blue_square_1", "right"), ("fastener_square_1", "left")]
     assert workcell.held == set()
     assert workcell.task_state().tools == ((11, "fastener_square_1"),)
 
 
-def test_the_fastener_arm_fetches_while_the_part_is_held_out(scenario):
+def test_both_arms_fetch_at_once(scenario):
     """Part and fastener from opposite sides of the stack, each to the hand on its own
-    side: the left arm sets off for the fastener before the person has taken the part
-    from the right arm, and both still end up placed."""
+    side: the two arms set off together (the left arm for the fastener long before the
+    person has taken the part from the right arm), and both still end up placed."""
     from dataclasses import replace
     stock = {i.id: i for i in scenario.workcell.stack_placement().stock(scenario.workcell.catalogue())}
     command = PolicyCommand((), 11, Assistance(
@@ -100,25 +103,25 @@ def test_the_fastener_arm_fetches_while_the_part_is_held_out(scenario):
     timing = run(workcell, done, max_time=60.0)
     assert timing["failed"] is None
     assert timing["simulated_s"] < 60.0, "the handover did not finish"
-    started = {o: t for t, o, _ in workcell.controller.started}
+    started = {o: t for t, o, _ in workcell.arm_notes().started}
     taken = {o: t for t, o, _ in workcell.handovers}
-    assert started["fastener_square_1"] < taken["part_blue_square_1"]
+    assert abs(started["fastener_square_1"] - started["part_blue_square_1"]) < 0.05
+    assert started["fastener_square_1"] < taken["part_blue_square_1"] - 2.0
     assert [(o, g) for _, o, g in workcell.handovers] == [
         ("part_blue_square_1", "human_left"), ("fastener_square_1", "human_right")]
     assert workcell.task_state().tools == ((11, "fastener_square_1"),)
-    assert workcell.held == set() and workcell.controller.tight == []
+    assert workcell.held == set() and workcell.arm_notes().tight == ()
 
 
 def test_an_unreachable_delivery_is_reported_before_any_arm_moves(scenario):
     station = build_station(scenario)
-    controller = DualArmController(station.plant, ArmPlanner(YUMI_POSE, seeds=3),
-                                   {"part_red_hex_1": GRASP_TCP_HEIGHT})
+    deliveries = DeliveryPlanner(ArmPlanner(YUMI_POSE, seeds=3), {"part_red_hex_1": GRASP_TCP_HEIGHT})
     stock = {i.id: i for i in station.stock}
     far = Delivery("part_red_hex_1", stock["part_red_hex_1"].kind, "left", 0.0, "right",
                    (0.75, 0.0, 0.0))
-    steps = controller.plan_assistance(Assistance(0, far, far), np.zeros(18), 0.0)
-    assert steps == []
-    object_id, arm, reason = controller.failures[0]
+    planned = deliveries.plan_assistance(Assistance(0, far, far), np.zeros(18), 0.0)
+    assert planned.steps == []
+    object_id, arm, reason = planned.notes.failures[0]
     assert (object_id, arm) == ("part_red_hex_1", "left")
     assert "the left arm cannot reach" in reason and "the right arm cannot reach" in reason
 
@@ -138,7 +141,7 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
 
     def done(w):
         h = w.human.GetMyContextFromRoot(w.context)
-        return len(w.task_state().placed) >= 2 and w.human.idle(h) and w.controller.returned \
+        return len(w.task_state().placed) >= 2 and w.human.idle(h) and w.arm_notes().returned \
             and not any(g.startswith("robot") for g, _ in w.held)
 
     timing = run(workcell, done, max_time=120.0)
@@ -150,7 +153,7 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     (t, refused, location), = workcell.human.refused
     assert location == 10 and catalogue[refused].kind.get("colour") == "blue"
     # the refused part goes back, and so does a fastener the other arm had fetched for it
-    returned = [o for _, o, _ in workcell.controller.returned]
+    returned = [o for _, o, _ in workcell.arm_notes().returned]
     assert returned[0] == refused and all(not catalogue[o].is_part for o in returned[1:])
     plant = workcell.station.plant
     context = plant.GetMyContextFromRoot(workcell.context)
@@ -220,3 +223,37 @@ def test_the_policy_learns_from_the_parts_the_estimator_reports(scenario, tmp_pa
         return command.outcome.part.kind.get("colour")
     assert offered("blue") == "blue"          # as taught: the lower rows blue
     assert offered("red") == "red"            # as the person does it today
+
+
+def test_the_next_step_is_fetched_while_the_person_assembles(scenario):
+    """A command with the step after it (``ahead``): once the person has both objects for
+    cell 11, the arms fetch the pair for cell 10 and hold it out while the person is still
+    placing at 11, so both are there when the person's hands come free; the person takes
+    them and places at 10 without fetching anything."""
+    stock = {i.id: i for i in scenario.workcell.stack_placement().stock(scenario.workcell.catalogue())}
+    command = PolicyCommand((), 11, Assistance(
+        11, _delivery(stock, "part_blue_square_1", "right", "right"),
+        _delivery(stock, "fastener_square_1", "left", "left")), ahead=Assistance(
+        10, _delivery(stock, "part_blue_square_2", "right", "right"),
+        _delivery(stock, "fastener_square_2", "left", "left")))
+    workcell = build_workcell(scenario, GRID, scenario.teaching.human, fixed_command=command,
+                              human_first=0)
+
+    def done(w):
+        h = w.human.GetMyContextFromRoot(w.context)
+        return {10, 11} <= set(w.task_state().placed) and w.human.idle(h)
+
+    timing = run(workcell, done, max_time=90.0)
+    assert timing["failed"] is None and timing["simulated_s"] < 90.0
+    state = workcell.task_state()
+    assert state.placed == (11, 10)
+    assert dict(state.parts) == {11: "part_blue_square_1", 10: "part_blue_square_2"}
+    assert dict(state.tools) == {11: "fastener_square_1", 10: "fastener_square_2"}
+    # every object came from the robot, none from the person's own fetching
+    assert [o for _, o, _ in workcell.handovers] == [
+        "part_blue_square_1", "fastener_square_1", "part_blue_square_2", "fastener_square_2"]
+    started = {o: t for t, o, _ in workcell.arm_notes().started}
+    placed_11 = next(p.t for p in workcell.estimator.GetOutputPort("placements").Eval(
+        workcell.estimator.GetMyContextFromRoot(workcell.context)) if p.location == 11)
+    assert started["part_blue_square_2"] < placed_11        # fetched while the person assembled
+    assert workcell.held == set()

@@ -10,9 +10,9 @@ from tcirl_drake.learning.assistance import Assistance, Delivery
 from tcirl_drake.workcell.scenario import load_scenario
 from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station, grasp_offset
 from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
-from tcirl_drake.systems.dual_arm_controller import (MIN_CLEARANCE, DualArmController,
-                                                     handover_point, ready_point)
-from tcirl_drake.systems.planning_model import PlanningModel
+from tcirl_drake.systems.delivery_planner import DeliveryPlanner, handover_point, ready_point
+from tcirl_drake.systems.dual_arm_controller import DualArmController, Lane
+from tcirl_drake.systems.planning_model import MIN_CLEARANCE, PlanningModel
 from tcirl_drake.systems.scene import SceneIndex
 
 PAPER_4X3 = "scenarios/paper_4x3.yaml"
@@ -51,10 +51,10 @@ def at_ready(planner):
     return planner.solve("left", top_down(ready_point("left")), q).q
 
 
-def _fingers_as_commanded(controller, q, step):
+def _fingers_as_commanded(deliveries, q, step):
     """q with the moving arm's fingers as the step commands them from its start."""
     q = q.copy()
-    q[controller._finger_q[step.arm]] = step.fingers
+    q[deliveries.finger_indices(step.arm)] = step.fingers
     return q
 
 
@@ -94,17 +94,16 @@ def test_what_the_gripper_carries_is_checked_against_the_other_objects(station, 
 
 def test_every_segment_of_a_planned_delivery_keeps_its_clearance(station, clearance, planner,
                                                                  at_ready):
-    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
-                                   clearance=clearance)
+    deliveries = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=clearance)
     kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
     fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", _slot(station, "fastener_hex_2"))
-    steps = controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
-    assert controller.failures == [] and controller.tight == []
+    planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    assert planned.notes.failures == () and planned.notes.tight == ()
     q = at_ready
-    for step in steps:
+    for step in planned.steps:
         if step.kind == "move":
             held = step.object_id or None
-            q = _fingers_as_commanded(controller, q, step)
+            q = _fingers_as_commanded(deliveries, q, step)
             for p in (*step.via, step.q):          # a re-routed move passes its waypoints
                 c = clearance.along(q, p, step.arm, held, frozenset({"fastener_hex_2"}))
                 assert c.distance >= MIN_CLEARANCE, (step, c)
@@ -117,8 +116,7 @@ def test_a_lift_retraces_the_waypoints_of_a_descent_that_had_to_be_split(station
     at = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT)), at_ready).q
     above = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT + 0.06)), at).q
     middle = planner.solve("left", top_down((x, y, GRASP_TCP_HEIGHT + 0.03)), at).q
-    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
-                                   clearance=clearance)
+    controller = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=clearance)
     taken = {controller._key(above, at, "left"): [middle, at]}    # the descent, split once
     arm = planner.arm_indices("left")
     way = controller._way_back(taken, at, above, "left", lambda a, b: True)
@@ -132,33 +130,37 @@ def test_a_lift_retraces_the_waypoints_of_a_descent_that_had_to_be_split(station
 
 def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station, clearance,
                                                                         planner, at_ready):
-    from tcirl_drake.systems.dual_arm_controller import TRANSIT_HEIGHT, ControllerState
-    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
-                                   clearance=clearance)
+    from tcirl_drake.systems.delivery_planner import TRANSIT_HEIGHT
+    from tcirl_drake.systems.dual_arm_controller import ControllerState
+    deliveries = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=clearance)
+    controller = DualArmController(station.plant, deliveries)
     kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
     fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", _slot(station, "fastener_hex_2"))
-    steps = controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    steps, right = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0).lanes
     k = [s.kind for s in steps].index("grasp") - 1            # the last move down
     before = steps[k - 1].q
     motion = controller._retimer.motion(before, steps[k].q)
     t = 10.0 + motion.duration / 2
-    s = ControllerState(steps=tuple(steps), index=k, motion=motion, q=before,
-                        progress=motion.duration / 2, progress_t=t)
+    s = ControllerState(lanes=(Lane(steps, k, motion, motion.duration / 2), Lane(right)),
+                        q=before, progress_t=t)
     aborted = controller._abort(s, t)
     now = motion.sample_at(motion.duration / 2)[0]
-    np.testing.assert_array_equal(aborted.q, now)            # no jump back to the move's start
-    first = aborted.steps[0]
-    assert first.kind == "move" and first.arm == "left"
+    arm = planner.arm_indices("left")
+    np.testing.assert_array_equal(aborted.q[arm], now[arm])  # no jump back to the move's start
+    steps = aborted.lanes[0].steps
+    first = steps[0]
+    # the right arm, which has not set off, stays where it is
+    assert first.kind == "move" and first.arm == "left" and aborted.lanes[1].steps == ()
     assert planner.tcp_pose(first.q, "left").translation()[2] > TRANSIT_HEIGHT - 0.005
     q = now
-    for step in aborted.steps:
+    for step in steps:
         assert step.kind == "move"
-        q = _fingers_as_commanded(controller, q, step)
+        q = _fingers_as_commanded(deliveries, q, step)
         for p in (*step.via, step.q):
             assert clearance.along(q, p, step.arm, None, frozenset(),
                                    {"fastener_hex_2": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
             q = p
-    assert aborted.returning and aborted.index == 0
+    assert aborted.returning and aborted.lanes[0].index == 0
 
 
 def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(station, planner,
@@ -173,21 +175,22 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
     seen = poses[neighbour]
     poses[neighbour] = RigidTransform([x, y, 0.07])
     checker.observe(poses)
-    controller = DualArmController(station.plant, planner, {"fastener_hex_2": GRASP_TCP_HEIGHT},
-                                   clearance=checker)
+    deliveries = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=checker)
     kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
     fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", (x, y, 0.0))
-    assert controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0) == []
-    object_id, arm, reason = controller.failures[0]
+    planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    assert planned.steps == []
+    object_id, arm, reason = planned.notes.failures[0]
     assert (object_id, arm) == ("fastener_hex_2", "left")
     assert "the left arm cannot reach" in reason and "fastener_hex_3" in reason
     assert "the right arm" in reason
-    assert controller.plans == [] and controller.tight == []
+    assert planned.notes.plans == () and planned.notes.tight == ()
     # put back where it was, the same delivery is planned and keeps clear
     poses[neighbour] = seen
     checker.observe(poses)
-    assert controller.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
-    assert [(o, a) for _, o, a, _ in controller.plans] == [("fastener_hex_2", "left")] * 2
+    planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    assert planned.steps
+    assert planned.notes.plans[0][1:3] == ("fastener_hex_2", "left")
 
 
 def test_objects_seen_off_the_desk_are_reported_as_held(station):
@@ -203,38 +206,44 @@ def test_objects_seen_off_the_desk_are_reported_as_held(station):
 
 def test_an_abort_while_the_other_arm_holds_a_part_out_puts_both_away(station, clearance,
                                                                       planner, at_ready):
-    """Overlapped deliveries, aborted while the left arm goes down for the fastener and the
-    right arm holds the part out: the left arm rises and goes home, then the right arm
-    puts the part back on its slot, unless the person already has it: then it lets go."""
+    """Deliveries by both arms at once, aborted while the left arm goes down for the
+    fastener and the right arm holds the part out: the left arm rises and goes home, then
+    the right arm puts the part back on its slot, unless the person already has it: then
+    it lets go."""
     from dataclasses import replace
     from tcirl_drake.systems.dual_arm_controller import ControllerState, Offer
     heights = {"part_blue_square_1": GRASP_TCP_HEIGHT, "fastener_square_1": GRASP_TCP_HEIGHT}
-    controller = DualArmController(station.plant, planner, heights, clearance=clearance)
+    controller = DualArmController(station.plant, DeliveryPlanner(planner, heights, clearance=clearance))
     kinds = {i.id: i.kind for i in station.stock}
     part = Delivery("part_blue_square_1", kinds["part_blue_square_1"], "right", 0.0, "left",
                     _slot(station, "part_blue_square_1"))
     tool = Delivery("fastener_square_1", kinds["fastener_square_1"], "left", 0.0, "right",
                     _slot(station, "fastener_square_1"))
-    steps = controller.plan_assistance(Assistance(0, part, tool), at_ready, 0.0)
-    offer = next(k for k, s in enumerate(steps) if s.kind == "offer")
-    assert steps[offer].arm == "right"
-    k = next(k for k, s in enumerate(steps) if k > offer and s.kind == "grasp") - 1
-    assert steps[k].arm == "left"          # overlapped: the left arm descends meanwhile
-    holding_out = Offer("part_blue_square_1", steps[offer].back)
-    s = ControllerState(steps=tuple(steps), index=k, q=steps[k - 1].q,
+    left, right = controller.delivery_planner.plan_assistance(Assistance(0, part, tool),
+                                                              at_ready, 0.0).lanes
+    # both at once: each lane one arm's, neither waits for the other
+    assert {s.arm for s in left} == {"left"} and {s.arm for s in right} == {"right"}
+    assert "after" not in [s.kind for s in left + right]
+    offer = next(k for k, s in enumerate(right) if s.kind == "offer")
+    k = next(k for k, s in enumerate(left) if s.kind == "grasp") - 1
+    holding_out = Offer("part_blue_square_1", right[offer].back)
+    q = left[k - 1].q.copy()
+    q[planner.arm_indices("right")] = right[offer].q[planner.arm_indices("right")]
+    s = ControllerState(lanes=(Lane(left, k), Lane(right, offer + 1)), q=q,
                         held=(None, "part_blue_square_1"), offers=(None, holding_out))
 
     aborted = controller._abort(s, 20.0)
     assert aborted.offers == (None, None) and aborted.returning
-    arms = [step.arm for step in aborted.steps]
-    assert arms == sorted(arms)            # the left arm's moves first, then the right's
-    right = [step for step in aborted.steps if step.arm == "right"]
-    assert [step.kind for step in right] == ["move", "move", "release", "move", "move"]
-    assert right[2].object_id == "part_blue_square_1"
-    assert [o for _, o, _ in controller.returned] == ["part_blue_square_1"]
+    left, right = (lane.steps for lane in aborted.lanes)
+    assert {step.arm for step in left + right} == {"left", "right"}
+    # the left arm's moves first, then the right's
+    assert right[0].kind == "after" and right[0].until == len(left)
+    assert [step.kind for step in right[1:]] == ["move", "move", "release", "move", "move"]
+    assert right[3].object_id == "part_blue_square_1"
+    assert [o for _, o, _ in aborted.notes.returned] == ["part_blue_square_1"]
 
     taken = controller._abort(replace(s, offers=(None, replace(holding_out, since=19.9))), 20.0)
-    right = [step for step in taken.steps if step.arm == "right"]
+    right = [step for step in taken.lanes[1].steps if step.kind != "after"]
     assert [step.kind for step in right] == ["wait_released", "move"]
     assert taken.offers == (None, replace(holding_out, since=19.9))
 
@@ -246,11 +255,11 @@ def test_the_moves_into_and_out_of_the_handover_pose_stay_on_its_ik_branch(stati
     """The waypoint above the handover pose is 1 cm from it; on another IK branch the move
     between them swung the wrist for 8 s (paper_4x3, the right arm handing over on the
     person's right). Before the fix the first case changed a joint by 0.56 rad."""
-    from tcirl_drake.systems.dual_arm_controller import BRANCH_JUMP
+    from tcirl_drake.systems.delivery_planner import BRANCH_JUMP
     planner = ArmPlanner(YUMI_POSE)
     q = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
     q = planner.solve(arm, top_down(ready_point(arm)), q).q
-    controller = DualArmController(station.plant, planner, {object_id: GRASP_TCP_HEIGHT})
+    controller = DeliveryPlanner(planner, {object_id: GRASP_TCP_HEIGHT})
     kind = next(i.kind for i in station.stock if i.id == object_id)
     delivery = Delivery(object_id, kind, arm, 0.0, hand, _slot(station, object_id))
     steps = controller._poses_for(arm, delivery, q, delivery.position)

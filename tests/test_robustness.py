@@ -146,35 +146,36 @@ def test_an_exhausted_stock_stops_assisting_and_keeps_what_was_done():
 def test_a_target_only_the_other_arm_reaches_is_delivered_by_it():
     from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
     from tcirl_drake.systems.arm_planner import ArmPlanner
-    from tcirl_drake.systems.dual_arm_controller import DualArmController
+    from tcirl_drake.systems.delivery_planner import DeliveryPlanner
     scenario = load_scenario(PAPER_4X3)
     station = build_station(scenario)
-    controller = DualArmController(station.plant, ArmPlanner(YUMI_POSE, seeds=4),
-                                   {"part_red_hex_1": GRASP_TCP_HEIGHT})
+    deliveries = DeliveryPlanner(ArmPlanner(YUMI_POSE, seeds=4), {"part_red_hex_1": GRASP_TCP_HEIGHT})
     kind = next(i.kind for i in station.stock if i.id == "part_red_hex_1")
     far_left = Delivery("part_red_hex_1", kind, "right", 0.0, "right", (0.0, 0.40, 0.0))
-    steps = controller.plan_assistance(Assistance(0, far_left, far_left), np.zeros(18), 0.0)
-    assert steps and {s.arm for s in steps} == {"left"}
-    assert controller.failures == []
-    assert [(o, a) for _, o, a, _ in controller.plans] == [("part_red_hex_1", "left")] * 2
+    planned = deliveries.plan_assistance(Assistance(0, far_left, far_left), np.zeros(18), 0.0)
+    assert planned.steps and {s.arm for s in planned.steps} == {"left"}
+    assert planned.notes.failures == ()
+    assert [(o, a) for _, o, a, _ in planned.notes.plans] == [("part_red_hex_1", "left")] * 2
 
 
 def test_a_delivery_blocked_by_the_other_arm_is_planned_with_that_arm_tucked_back():
     from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station
     from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
-    from tcirl_drake.systems.dual_arm_controller import DualArmController
+    from tcirl_drake.systems.delivery_planner import DeliveryPlanner
     station = build_station(load_scenario(PAPER_4X3))
     planner = ArmPlanner(YUMI_POSE)
-    controller = DualArmController(station.plant, planner, {"part_red_hex_1": GRASP_TCP_HEIGHT})
+    deliveries = DeliveryPlanner(planner, {"part_red_hex_1": GRASP_TCP_HEIGHT})
     # Only the left arm reaches (0.0, 0.40) m; the right arm's gripper hovers on its way
     # there, at (0.0, 0.35, 0.12) m, so the left arm cannot get to it past the right.
     sync = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
     hovering = planner.solve("right", top_down((0.0, 0.35, 0.12)), sync).q
     kind = next(i.kind for i in station.stock if i.id == "part_red_hex_1")
     part = Delivery("part_red_hex_1", kind, "left", 0.0, "left", (0.0, 0.40, 0.0))
-    steps = controller.plan_assistance(Assistance(0, part, part), hovering, 0.0)
-    assert controller.failures == []
-    first = steps[0]
+    planned = deliveries.plan_assistance(Assistance(0, part, part), hovering, 0.0)
+    assert planned.notes.failures == ()
+    steps = planned.steps
+    first = planned.lanes[1][0]           # the right arm tucks back first ...
+    assert planned.lanes[0][0].kind == "after"   # ... and the left arm waits for it
     assert (first.kind, first.arm) == ("move", "right")
     np.testing.assert_array_equal(first.q[planner.arm_indices("right")],
                                   planner.with_arm_at_sync(hovering, "right")[planner.arm_indices("right")])

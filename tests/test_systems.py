@@ -348,3 +348,34 @@ def test_simulated_human_alone_fetches_a_fitting_part_and_fastener_with_its_hand
     part, fastener = scene.objects[seen["right"]], scene.objects[seen["left"]]
     assert part.is_part and part.kind.get("colour") == "blue"      # location 3 is in the lower row
     assert fastener.is_tool and fastener.kind.type == part.kind.get("shape")
+
+
+def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_predicted(
+        scene, paper_extended):
+    """``ahead`` (what the arms fetch while the person assembles) is the assistance the
+    policy gives once the person has placed the offered part and fastener at the predicted
+    cell, with the objects fetched ahead in the robot's grippers (still the robot's)."""
+    policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES)
+    context = policy.CreateDefaultContext()
+    policy.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene))
+    command = policy.GetOutputPort("command").Eval(context)
+    step, ahead = command.outcome, command.ahead
+    assert command.expected == (11, 10, step.location) and ahead.location != step.location
+    assert {ahead.part.object_id, ahead.tool.object_id}.isdisjoint(
+        {step.part.object_id, step.tool.object_id})
+    cell = PLACEMENT.cell_centre(GRID, step.location)
+    placed = {step.part.object_id: (cell[0], cell[1], REST),
+              step.tool.object_id: (cell[0], cell[1], REST + 0.02),
+              ahead.part.object_id: (0.3, 0.1, 0.3), ahead.tool.object_id: (0.3, -0.1, 0.3)}
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene, moved=placed))
+    policy.GetInputPort("robot_grasp").FixValue(context, (ahead.part.object_id, ahead.tool.object_id))
+    policy.GetInputPort("task_state").FixValue(context, TaskState(
+        (11, 10, step.location), parts=((step.location, step.part.object_id),),
+        tools=((step.location, step.tool.object_id),),
+        hands=((step.location, step.part.hand, step.tool.hand),)))
+    assert policy.GetOutputPort("command").Eval(context).outcome == ahead
+    # ... and still is once the person has taken the part fetched ahead from the gripper
+    # (it is then neither on its slot nor the robot's) before the placement is seen
+    policy.GetInputPort("robot_grasp").FixValue(context, (None, ahead.tool.object_id))
+    assert policy.GetOutputPort("command").Eval(context).outcome == ahead

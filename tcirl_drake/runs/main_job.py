@@ -133,8 +133,8 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
         alone = PhaseTiming()
         record.alone = simulate_alone(scenario, say, alone)
     notes = [f"could not deliver {object_id}: {reason}"
-             for object_id, arm, reason in workcell.controller.failures]
-    notes.append(arm_paths_text(workcell.controller))      # printed with the report
+             for object_id, arm, reason in workcell.arm_notes().failures]
+    notes.append(arm_paths_text(workcell.arm_notes(), workcell.arm_waits(), workcell.arm_aheads()))      # printed with the report
     files = [_timeline(workcell, out / "timeline.png", f"collaboration on {extended.grid}",
                        record.fluency.waiting if record.fluency else ())]
     if meshcat is not None:
@@ -149,12 +149,17 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
     return model, extended, record, paths, timing, files, notes, list(workcell.violations())
 
 
-def arm_paths_text(controller) -> str:
-    """What the path check did in words: moves re-routed, and any it could not clear."""
-    from tcirl_drake.systems.dual_arm_controller import MIN_CLEARANCE
-    text = (f"arm paths: {len(controller.detours)} moves re-routed to keep "
-            f"{MIN_CLEARANCE * 1e3:.0f} mm from objects and the other arm")
-    for t, arm, doing, near, distance, start, end in controller.tight:
+def arm_paths_text(notes, waits=(), aheads=()) -> str:
+    """What the path check did in words (moves re-routed, and any it could not clear), how
+    long the arms held moves back to keep apart, and the steps fetched ahead."""
+    from tcirl_drake.systems.planning_model import MIN_CLEARANCE
+    held = sum(1 for *_, ok in aheads if ok)
+    text = (f"arm paths: {len(notes.detours)} moves re-routed to keep "
+            f"{MIN_CLEARANCE * 1e3:.0f} mm from objects and the other arm; "
+            f"{len(waits)} moves held back {sum(w for _, _, w in waits):.1f} s in all to keep "
+            f"the arms apart while both moved; {len(aheads)} steps fetched ahead, "
+            f"{held} as predicted, {len(aheads) - held} not")
+    for t, arm, doing, near, distance, start, end in notes.tight:
         text += (f"; at {t:.1f} s the {arm} arm {doing} from {_xyz(start)} to {_xyz(end)} m "
                  f"passes {distance * 1e3:.0f} mm from {near} (no clear way found)")
     return text
@@ -167,5 +172,5 @@ def _xyz(p) -> str:
 def _timeline(workcell, path: Path, title: str, waiting=()) -> Path:
     estimator = workcell.estimator
     placements = estimator.GetOutputPort("placements").Eval(estimator.GetMyContextFromRoot(workcell.context))
-    return plot_timeline(workcell.sensor.samples, placements, workcell.controller.started,
+    return plot_timeline(workcell.sensor.samples, placements, workcell.arm_notes().started,
                          workcell.handovers, path, title, waiting)

@@ -240,6 +240,38 @@ class PlanningModel:
             for robot_body, other, _ in touching:
                 self.checker.SetPaddingBetween(robot_body, other, MIN_CLEARANCE)
 
+    def arms_apart(self, qs, held: tuple[str | None, str | None] = (None, None)) -> Clearance:
+        """The closest the two arms (each with what it carries, ``held`` for left and
+        right) come to each other over ``qs``: YuMi configurations at the same instants
+        of both arms' motions. The first one closer than MIN_CLEARANCE is returned (so a
+        refused check stops early); ``inf`` when every instant keeps clear. Objects, the
+        desk and the robot's body are the planning's business, not this check's."""
+        for arm, o in zip(ARM_SIDE, held):
+            if o:
+                self._carry(arm, o)
+        try:
+            left = {b.index() for b in self._arm_bodies["left"]} | \
+                {self._carried[("left", o)].index() for o in held[:1] if o}
+            right = {b.index() for b in self._arm_bodies["right"]} | \
+                {self._carried[("right", o)].index() for o in held[1:] if o}
+            for q in qs:
+                full = self.full_q(q, objects=False)
+                if self.checker.CheckConfigCollisionFree(full):
+                    continue
+                clearance = self.checker.CalcRobotClearance(full, 2 * MIN_CLEARANCE)
+                for a, b, distance in zip(clearance.robot_indices(), clearance.other_indices(),
+                                          clearance.distances()):
+                    if (a in left and b in right) or (a in right and b in left):
+                        if distance < 0.0:        # the padding (MIN_CLEARANCE) is broken
+                            signed = distance + self.checker.GetPaddingBetween(a, b)
+                            return Clearance(float(distance + MIN_CLEARANCE),
+                                             "the other arm", float(signed))
+            return Clearance(math.inf)
+        finally:
+            for arm, o in zip(ARM_SIDE, held):
+                if o:
+                    self._carry(arm, None, previous=o)
+
     def _closest(self, a: np.ndarray, b: np.ndarray, arm: str, held: str | None) -> Clearance:
         """The nearest approach of ``arm`` along a move the edge test refused, sampled at
         the checker's step: each distance with the padding it was held to taken off and

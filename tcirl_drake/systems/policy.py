@@ -1,18 +1,26 @@
 """TcirlPolicy: the learned, extended model as a system.
 
-Inputs ``task_state`` (from the AssemblyStateEstimator) and ``body_poses`` (which objects
-still lie on their stack slots, i.e. the stock). Output ``command`` (abstract
+Inputs ``task_state`` (from the AssemblyStateEstimator), ``body_poses`` (which objects
+still lie on their stack slots, i.e. the stock) and, optionally, ``robot_grasp`` (what the
+robot's grippers hold: still the robot's to give, so stock, where they came from). Output ``command`` (abstract
 PolicyCommand): for the observed state, the predicted next location (eq. 23) and the
 assistance for it (Sec. IV-B: part and its arm, fastener and its arm, the hand for each),
 or why there is none, from what the robot believes after the placements it has observed
 (``learning.online``). It is recomputed whenever the observed state or the stock changes,
 so it follows a person who did something else than predicted. Until the person has made
 their first placements the command is to wait.
+
+With an assistance the command also says what the robot would bring after it (``ahead``):
+the assistance for the state the prediction leads to, the person having placed the part
+and fastener offered (taken out of the stock), so the arms can fetch the next step while
+the person is still assembling this one. Once the person has placed exactly that, the
+command for the new state is that assistance (the objects fetched ahead may be in the
+person's hands by the time the estimator sees the placement).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping
 
 import numpy as np
@@ -38,6 +46,13 @@ class PolicyCommand(Immutable):
     placed: tuple[int, ...]
     prediction: int | None                         # None: wait; END (-1): the task is done
     outcome: Assistance | NoAssistance | None = None
+    # the assistance after ``outcome``, if the person does as predicted (see the module)
+    ahead: Assistance | None = None
+
+    @property
+    def expected(self) -> tuple[int, ...] | None:
+        """The placed-state ``ahead`` is for: this one and the predicted location."""
+        return self.placed + (self.outcome.location,) if self.ahead is not None else None
 
 
 class TcirlPolicy(LeafSystem):
@@ -46,9 +61,11 @@ class TcirlPolicy(LeafSystem):
         super().__init__()
         self._model, self._scene, self._homes, self._first = model, scene, dict(arm_homes), human_first
         self._memo: dict = {}
+        self._promised: dict = {}   # (placed, parts, tools) -> the ``ahead`` given for it
         self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
         self._poses = self.DeclareAbstractInputPort("body_poses",
                                                     AbstractValue.Make([RigidTransform()]))
+        self._robot = self.DeclareAbstractInputPort("robot_grasp", AbstractValue.Make((None, None)))
         self.DeclareAbstractOutputPort("command", lambda: AbstractValue.Make(PolicyCommand((), None)),
                                        self._calc)
 
@@ -57,9 +74,11 @@ class TcirlPolicy(LeafSystem):
         slot = np.array(self._scene.slots[object_id])
         return np.linalg.norm(p[:2] - slot[:2]) < ON_SLOT_M and p[2] - slot[2] < ON_DESK_M
 
-    def stock(self, poses) -> Stock:
+    def stock(self, poses, robot_holds=()) -> Stock:
+        """The objects on their stack slots, and those a robot gripper holds."""
         return Stock([StockItem(self._scene.objects[o], tuple(self._scene.slots[o]))
-                      for o in self._scene.object_bodies if self._on_slot(o, poses)])
+                      for o in self._scene.object_bodies
+                      if o in robot_holds or self._on_slot(o, poses)])
 
     def strays(self, poses, task: TaskState, held: set[str]) -> list[tuple[str, np.ndarray]]:
         """Objects off their stack slots that are neither placed in the grid nor held: for
@@ -80,18 +99,45 @@ class TcirlPolicy(LeafSystem):
                 for k in task.placed]
 
     def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
+        promised = self._promised.get((task.placed, task.parts, task.tools))
+        used = {o for _, o in task.parts} | {o for _, o in task.tools}
+        if promised is not None and used.isdisjoint({promised.part.object_id,
+                                                    promised.tool.object_id}):
+            prediction, outcome = promised.location, promised
+        else:
+            prediction, outcome = self._decide(task, stock)
+        if not isinstance(outcome, Assistance):
+            return PolicyCommand(task.placed, prediction, outcome)
+        offered = (outcome.part.object_id, outcome.tool.object_id)
+        after = replace(task, placed=task.placed + (outcome.location,),
+                        parts=task.parts + ((outcome.location, offered[0]),),
+                        tools=task.tools + ((outcome.location, offered[1]),),
+                        hands=task.hands + ((outcome.location, outcome.part.hand,
+                                             outcome.tool.hand),))
+        key = (after.placed, after.parts, after.tools)
+        ahead = self._promised.get(key)
+        if ahead is None or ahead.part.object_id not in stock or ahead.tool.object_id not in stock:
+            _, ahead = self._decide(after, Stock([i for i in stock if i.id not in offered]))
+            if not isinstance(ahead, Assistance):
+                return PolicyCommand(task.placed, prediction, outcome)
+            self._promised[key] = ahead
+        return PolicyCommand(task.placed, prediction, outcome, ahead)
+
+    def _decide(self, task: TaskState, stock: Stock):
+        """(prediction, outcome) for ``task`` with ``stock``: wait (None, None) before the
+        person's first placements, else eq. 23 and Sec. IV-B from the belief."""
         key = (task.placed, task.parts, task.tools, task.hands, tuple(item.id for item in stock))
         if key not in self._memo:
             if len(task.placed) < self._first:
-                command = PolicyCommand(task.placed, None)
+                self._memo[key] = (None, None)
             else:
                 belief = self._model.believe(self.observations(task))
                 prediction = belief.predict(list(task.placed))
-                outcome = None if prediction == END else \
-                    belief.assist(prediction, stock, self._homes)
-                command = PolicyCommand(task.placed, prediction, outcome)
-            self._memo[key] = command
+                self._memo[key] = (prediction, None if prediction == END else
+                                   belief.assist(prediction, stock, self._homes))
         return self._memo[key]
 
     def _calc(self, context, output):
-        output.set_value(self.command_for(self._task.Eval(context), self.stock(self._poses.Eval(context))))
+        holds = self._robot.Eval(context) if self._robot.HasValue(context) else ()
+        output.set_value(self.command_for(self._task.Eval(context),
+                                          self.stock(self._poses.Eval(context), holds)))

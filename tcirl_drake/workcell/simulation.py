@@ -26,6 +26,7 @@ from tcirl_drake.workcell.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE
                                  build_station, grasp_offset, resting_height)
 from tcirl_drake.systems.arm_planner import ArmPlanner
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator
+from tcirl_drake.systems.delivery_planner import DeliveryPlanner
 from tcirl_drake.systems.dual_arm_controller import DualArmController
 from tcirl_drake.systems.hand_tracking import HandTrackingSensor
 from tcirl_drake.systems.policy import PolicyCommand, TcirlPolicy
@@ -60,6 +61,18 @@ class Workcell:
         return self.monitor.GetOutputPort("violations").Eval(
             self.monitor.GetMyContextFromRoot(self.context))
 
+    def arm_notes(self):
+        """What the controller's planning noted so far (PlanNotes)."""
+        return self.controller.notes(self.controller.GetMyContextFromRoot(self.context))
+
+    def arm_waits(self) -> tuple:
+        """Each time an arm held a move back to keep clear of the other: (t, arm, s)."""
+        return self.controller.waits(self.controller.GetMyContextFromRoot(self.context))
+
+    def arm_aheads(self) -> tuple:
+        """Each step fetched ahead: (t, location, whether the prediction held)."""
+        return self.controller.aheads(self.controller.GetMyContextFromRoot(self.context))
+
     def task_state(self):
         return self.estimator.GetOutputPort("task_state").Eval(
             self.estimator.GetMyContextFromRoot(self.context))
@@ -71,9 +84,8 @@ def delivery_controller(station: Station, seed: int) -> DualArmController:
     model = PlanningModel(station.directives, station.stock, {
         o: grasp_offset("robot_left", info) for o, info in scene.objects.items()}, scene.object_bodies)
     planner = ArmPlanner(YUMI_POSE, seed=seed, model=model)
-    return DualArmController(station.plant, planner,
-                             {item.id: GRASP_TCP_HEIGHT for item in station.stock},
-                             clearance=model)
+    return DualArmController(station.plant, DeliveryPlanner(
+        planner, {item.id: GRASP_TCP_HEIGHT for item in station.stock}, clearance=model))
 
 
 def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *,
@@ -126,6 +138,8 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         builder.Connect(controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(yumi))
         builder.Connect(person.GetOutputPort("desired_state"), plant.get_desired_state_input_port(human_model))
         builder.Connect(controller.GetOutputPort("grasp"), person.GetInputPort("robot_grasp"))
+        if policy is not None:      # what the grippers hold is still the robot's to give
+            builder.Connect(controller.GetOutputPort("grasp"), policy.GetInputPort("robot_grasp"))
         monitor = builder.AddNamedSystem("safety_monitor", SafetyMonitor(
             plant, station.scene_graph, scene, scenario.simulation.time_step))
         builder.Connect(station.scene_graph.get_query_output_port(),

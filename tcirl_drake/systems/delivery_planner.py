@@ -1,0 +1,641 @@
+"""Delivery planning: the poses and moves of a part or fastener delivery, before any arm moves.
+
+A ``DeliveryPlanner`` plans, with the ArmPlanner's IK, each delivery of an Assistance (the
+part, then the fastener): above the object, down to it, grasp, lift, to the handover pose
+in front of the receiving hand, hold it out until the person takes it, back to the arm's
+ready pose (one configuration per arm, solved once). A target neither arm can reach is
+noted in ``PlanNotes.failures`` (object, arm, reason) and the delivery is skipped.
+
+With a PlanningModel (Drake's SceneGraphCollisionChecker on the workcell), every pose is
+solved clear of the objects, and every move of a plan is checked against the objects and
+the other arm before anything moves; one that comes closer than MIN_CLEARANCE is split at
+the TCP's straight-line midpoint (solved by IK from the joint-space midpoint),
+recursively, so the arm follows the Cartesian line between two poses instead of swinging
+through the stack. An arm leaving the synchronisation pose (where a run starts) goes to
+its ready pose first with its fingers closed: open, they brush the robot's body on the
+straight way out. ``PlanNotes.detours`` lists each split move, ``tight`` each one that
+could not be cleared.
+
+Everything here is a function of its arguments (and of the ready poses, solved once): no
+Simulator, no context. The DualArmController runs the plans and keeps the notes in its
+state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from tcirl_drake.learning.assistance import Assistance, Delivery
+from tcirl_drake.systems.arm_planner import ArmPlanner, UnreachableTarget, top_down
+from tcirl_drake.systems.immutable import Immutable
+from tcirl_drake.systems.planning_model import MIN_CLEARANCE, PlanningModel
+
+ARMS = ("left", "right")
+APPROACH_HEIGHT = 0.09           # TCP above the grasp height before going down (m)
+TRANSIT_HEIGHT = 0.18            # TCP height for moving over the stack (m)
+DESCENT_STEP = 0.03              # IK waypoints this far apart on the way down and up, so the
+                                 # joint-space segments stay close to a vertical line
+FINGERS_OPEN, FINGERS_HOLD, FINGERS_CLOSED = 0.025, 0.021, 0.0
+MAX_PUSH = 0.002                 # an uncleared move may graze an object this deep, no deeper (m)
+MAX_SPLITS = 4                   # a segment is split into at most 2^MAX_SPLITS pieces
+RAISES = (0.06, 0.12)            # how far the middle of a split segment may be lifted (m)
+BRANCH_JUMP = 0.5                # rad: a joint change this large between 3 cm apart poses is
+                                 # IK switching branch, not moving along the line
+
+
+def last_back(steps, arm: str) -> tuple:
+    """Where the object ``arm`` last picked goes back (a step's ``back``), or ()."""
+    return next((step.back for step in reversed(steps) if step.arm == arm and step.back), ())
+
+
+def other_arm(arm: str) -> str:
+    return "right" if arm == "left" else "left"
+
+
+def ready_point(arm: str) -> tuple[float, float, float]:
+    """The arm's TCP between deliveries: over its side of the stack, above the transit
+    height, so no move to or from it sweeps low through the stack."""
+    return (0.0, 0.20 if arm == "left" else -0.20, 0.20)
+
+
+def handover_point(hand: str) -> tuple[float, float, float]:
+    """Where the robot presents an object (TCP position) for the person's ``hand`` (the
+    person's right is +y): in front of that hand, beside the grid and out of the reach
+    the person uses for the stack, so a hand fetching from the stack never stops next to
+    an object held out (the tracker could not tell that from taking it)."""
+    return (0.24, 0.16 if hand == "right" else -0.16, 0.17)
+
+
+def _largest_step(qs) -> float:
+    """The largest single-joint change between consecutive configurations (rad)."""
+    return max((float(np.max(np.abs(b - a))) for a, b in zip(qs, qs[1:])), default=0.0)
+
+
+def _points_down(X: RigidTransform) -> bool:
+    """The TCP's tool axis within 5 degrees of straight down (the poses this plans)."""
+    return X.rotation().matrix()[2, 2] < -np.cos(np.radians(5.0))
+
+
+def _obstacles_along(steps, elsewhere: frozenset[str], target: str):
+    """Each step with the objects the path check must ignore at it (``elsewhere``, and
+    what the plan has let go of or held out so far: not where the checker saw them), and
+    the allowance for ``target`` (touching, until the plan has let go of it)."""
+    away = set(elsewhere)
+    for step in steps:
+        yield step, frozenset(away), ({} if target in away else {target: MIN_CLEARANCE})
+        if step.kind in ("release", "offer"):
+            away.add(step.object_id)
+
+
+@dataclass(frozen=True)
+class Step(Immutable):
+    kind: str                      # "move", "grasp", "release", "offer", "wait_released",
+                                   # "after" (wait for the other arm's lane)
+    arm: str = ""
+    q: np.ndarray | None = None    # move: the 18 YuMi positions to reach
+    object_id: str = ""
+    fingers: float = FINGERS_OPEN
+    back: tuple = ()               # (q above the slot, q at the slot): to put the object back
+    starts: str = ""               # the object whose delivery begins with this step
+    via: tuple = ()                # move: waypoints to pass through on the way to q
+    until: int = 0                 # after: how many of its steps the other lane has done
+
+
+class PathNote(NamedTuple):
+    """A move the path check re-routed or could not clear."""
+    t: float
+    arm: str
+    doing: str                     # "moving" or "carrying <object>"
+    near: str                      # the object, or "the left arm" / "the right arm"
+    distance: float                # m, closest approach before re-routing
+    start: tuple                   # TCP position where the move begins (m)
+    end: tuple                     # and where it ends
+
+
+@dataclass
+class ClearedPlan:
+    """Steps after the path check, the configuration they end in, the moves it re-routed
+    and those it could not clear."""
+    steps: list[Step]
+    q: np.ndarray
+    detours: list[PathNote] = field(default_factory=list)
+    tight: list[PathNote] = field(default_factory=list)
+    target: str = ""
+
+    def _pushes(self) -> list[PathNote]:
+        """Uncleared moves near an object other than the target. What this guards against
+        is knocking objects off the stack: the target is about to be grasped (a push on
+        it ends in the gripper), and the other arm is tucked away by ``_cleared`` when
+        it can be."""
+        return [n for n in self.tight if n.near != self.target and not n.near.endswith(" arm")]
+
+    @property
+    def worst(self) -> float:
+        """The closest such a move comes to an object (m; inf when all keep clear)."""
+        return min((n.distance for n in self._pushes()), default=math.inf)
+
+    @property
+    def nearest(self) -> str:
+        pushes = self._pushes()
+        return min(pushes, key=lambda n: n.distance).near if pushes else "nothing"
+
+
+@dataclass
+class DeliveryPlan:
+    """One delivery after the path check: ``fetch`` up to holding the object out,
+    ``away`` from the person taking it back to the ready pose."""
+    arm: str
+    delivery: Delivery
+    fetch: ClearedPlan
+    away: ClearedPlan
+
+    @property
+    def steps(self) -> list[Step]:
+        return self.fetch.steps + self.away.steps
+
+    @property
+    def alone(self) -> bool:
+        """Only its own arm moves (the other is not tucked out of its way)."""
+        return all(step.arm == self.arm for step in self.steps)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.away.q
+
+    @property
+    def detours(self) -> list[PathNote]:
+        return self.fetch.detours + self.away.detours
+
+    @property
+    def tight(self) -> list[PathNote]:
+        return self.fetch.tight + self.away.tight
+
+    @property
+    def worst(self) -> float:
+        return min(self.fetch.worst, self.away.worst)
+
+    @property
+    def nearest(self) -> str:
+        return min((self.fetch, self.away), key=lambda p: p.worst).nearest
+
+
+@dataclass(frozen=True)
+class PlanNotes(Immutable):
+    """What planning noted: deliveries skipped, planned, objects put back, moves re-routed
+    and moves that could not be cleared. Added up over a run in the controller's state."""
+    failures: tuple[tuple[str, str, str], ...] = ()       # (object, arm, reason)
+    plans: tuple[tuple[float, str, str, str], ...] = ()   # (t, object, arm, hand)
+    returned: tuple[tuple[float, str, str], ...] = ()     # (t, object, arm) put back
+    started: tuple[tuple[float, str, str], ...] = ()      # (t, object, arm) arm sets off
+    detours: tuple[PathNote, ...] = ()
+    tight: tuple[PathNote, ...] = ()
+
+    def __add__(self, other: "PlanNotes") -> "PlanNotes":
+        return PlanNotes(*(getattr(self, f) + getattr(other, f) for f in self.__dataclass_fields__))
+
+
+
+class _Notes:
+    """PlanNotes while they are being gathered."""
+
+    def __init__(self):
+        self.failures, self.plans, self.returned = [], [], []
+
+    def frozen(self, detours=(), tight=()) -> PlanNotes:
+        return PlanNotes(tuple(self.failures), tuple(self.plans), tuple(self.returned), (),
+                         tuple(detours), tuple(tight))
+
+
+class Planned(NamedTuple):
+    """Steps for each arm (left, right) and what planning noted."""
+    lanes: tuple[tuple[Step, ...], tuple[Step, ...]]
+    notes: PlanNotes
+
+    @property
+    def steps(self) -> list[Step]:
+        """Both lanes' steps, the left's first (without the lanes' "after" steps)."""
+        return [step for lane in self.lanes for step in lane if step.kind != "after"]
+
+
+def in_turn(steps: list[Step]) -> tuple[tuple[Step, ...], tuple[Step, ...]]:
+    """Lanes that run ``steps`` in their order: where the arm changes, the new arm's lane
+    first waits ("after") until the other's has done everything before."""
+    lanes: dict[str, list[Step]] = {"left": [], "right": []}
+    previous = None
+    for step in steps:
+        if previous is not None and step.arm != previous:
+            lanes[step.arm].append(Step("after", step.arm, until=len(lanes[previous])))
+        lanes[step.arm].append(step)
+        previous = step.arm
+    return tuple(lanes["left"]), tuple(lanes["right"])
+
+
+class DeliveryPlanner:
+    def __init__(self, planner: ArmPlanner, grasp_heights: dict[str, float],
+                 clearance: PlanningModel | None = None):
+        """``grasp_heights``: object id -> TCP height for grasping it; ``clearance``: the
+        path check (none: IK's test of the robot alone, no check of the moves)."""
+        self._planner = planner
+        self._clearance = clearance
+        self._grasp_heights = grasp_heights
+        p = planner.plant
+        self._finger_q = {arm: [p.GetJointByName(f"gripper_{arm[0]}_{j}").position_start()
+                                for j in ("joint", "joint_m")] for arm in ARMS}
+        self._ready_q: dict[str, np.ndarray] = {}   # each arm's joints at its ready pose
+
+    @property
+    def planner(self) -> ArmPlanner:
+        return self._planner
+
+    @property
+    def clearance(self) -> PlanningModel | None:
+        return self._clearance
+
+    def finger_indices(self, arm: str) -> list[int]:
+        return self._finger_q[arm]
+
+    def plan_delivery(self, delivery: Delivery, q: np.ndarray, body_poses) -> DeliveryPlan | None:
+        """One delivery from q with the objects at ``body_poses`` (the station's output),
+        as a run plans it; None when it is skipped."""
+        if self._clearance is not None:
+            self._clearance.observe(body_poses)
+        return self._plan_delivery(delivery, q, frozenset(), 0.0, _Notes())
+
+    def plan_assistance(self, assistance: Assistance, q_start: np.ndarray, t: float,
+                        person_holds=()) -> Planned:
+        """Both deliveries of ``assistance`` from q_start, as one lane of steps per arm.
+
+        Both arms at once when they can: the part by the arm the assistance chose (the
+        nearer one) and the fastener by the other, when neither plan needs the other arm
+        moved out of its way; the controller keeps the arms apart on one time base.
+        Otherwise the deliveries follow each other, each by the arm the assistance chose.
+        (Each arm handing over on its own side was tried too: on paper_4x3's stack each
+        arm then picks from under the other's ready pose, and under the other arm while
+        it holds its object out, so the two take turns all the same.)"""
+        notes = _Notes()
+        elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
+        tool_elsewhere = elsewhere | {assistance.part.object_id}
+        for part_arm, tool_arm in ((assistance.part.arm, other_arm(assistance.part.arm)),):
+            part = self._plan_delivery(replace(assistance.part, arm=part_arm), q_start,
+                                       elsewhere, t, _Notes(), only=True)
+            tool = part and part.alone and self._plan_delivery(
+                replace(assistance.tool, arm=tool_arm), q_start, tool_elsewhere, t, _Notes(),
+                only=True)
+            if tool and tool.alone:
+                notes.plans += [(t, assistance.part.object_id, part_arm, assistance.part.hand),
+                                (t, assistance.tool.object_id, tool_arm, assistance.tool.hand)]
+                lanes = {part_arm: tuple(part.steps), tool_arm: tuple(tool.steps)}
+                return Planned((lanes["left"], lanes["right"]),
+                               notes.frozen(detours=part.detours + tool.detours,
+                                            tight=part.tight + tool.tight))
+        part = self._plan_delivery(assistance.part, q_start, elsewhere, t, notes)
+        tool = self._plan_delivery(assistance.tool, part.q if part else q_start,
+                                   tool_elsewhere, t, notes)
+        plans = [p for p in (part, tool) if p is not None]
+        return Planned(in_turn([step for plan in plans for step in plan.steps]),
+                       notes.frozen(detours=[n for p in plans for n in p.detours],
+                                    tight=[n for p in plans for n in p.tight]))
+
+    def _candidates(self, delivery: Delivery, q: np.ndarray, only: bool = False):
+        """(arm, steps before its poses, the configuration they start from), in the order
+        tried: the chosen arm, the other arm, then each with the other arm first tucked
+        back into its home pose (an arm at its ready point can block the outer stack
+        column beside it: seen in the Table III runs, the left arm could not get above
+        (0.01, 0.165) m past the right)."""
+        arms = (delivery.arm, other_arm(delivery.arm))
+        for arm in arms[:1] if only else arms:
+            yield arm, [], q
+        if only:                   # that arm, without moving the other
+            return
+        for arm in arms:
+            tucked = self._planner.with_arm_at_sync(q, other_arm(arm))
+            if not np.allclose(tucked, q):
+                yield arm, [Step("move", other_arm(arm), tucked, fingers=FINGERS_CLOSED)], tucked
+
+    def _plan_delivery(self, delivery: Delivery, q: np.ndarray, elsewhere: frozenset[str],
+                       t: float, notes: _Notes, only: bool = False) -> DeliveryPlan | None:
+        """One delivery, planned before anything moves: IK for every pose, then the path
+        check (``_cleared``) of every move. The first candidate (``_candidates``) whose
+        moves all keep clear of the objects is taken. When none does, the one that comes
+        least close is, unless it would still push into an object by more than MAX_PUSH:
+        then the delivery is skipped and reported in ``failures``, for an arm that sweeps
+        through the stack knocks objects off it, and one that wedges can make the plant
+        state non-finite (two Table III runs ended so). None when nothing is planned."""
+        reasons, best = [], None
+        for arm, before, start in self._candidates(delivery, q, only):
+            tucked = f" (with the {other_arm(arm)} arm tucked back)" if before else ""
+            try:
+                poses = before + self._poses_for(arm, delivery, start, delivery.position, elsewhere)
+            except UnreachableTarget as e:
+                reasons.append(f"{e}{tucked}")
+                continue
+            k = next(i for i, step in enumerate(poses) if step.kind == "offer") + 1
+            fetch = self._cleared(poses[:k], q, elsewhere, delivery.object_id, t)
+            away = self._cleared(poses[k:], fetch.q, elsewhere | {delivery.object_id},
+                                 delivery.object_id, t)
+            plan = DeliveryPlan(arm, delivery, fetch, away)
+            if best is None or plan.worst > best.worst:
+                best = plan
+            if plan.worst >= MIN_CLEARANCE:
+                break
+            reasons.append(f"the {arm} arm{tucked} would pass {-1e3 * plan.worst:.0f} mm into "
+                           f"{plan.nearest}")
+        if best is None or best.worst < -MAX_PUSH:
+            notes.failures.append((delivery.object_id, delivery.arm, "; ".join(reasons)))
+            return None
+        notes.plans.append((t, delivery.object_id, best.arm, delivery.hand))
+        return best
+
+    def _pose_tests(self, arm: str, what: str, elsewhere: frozenset[str]):
+        """The collision tests of the poses of a delivery of ``what`` by ``arm``: on the way
+        to it (which it may touch) and carrying it; None each without a PlanningModel (the
+        planner's own test of the robot alone)."""
+        model = self._clearance
+        if model is None:
+            return None, None
+
+        fingers = self._as_commanded
+        return (lambda q: model.clear_at(fingers(q, arm, FINGERS_OPEN), arm, None, elsewhere,
+                                         {what: MIN_CLEARANCE}),
+                lambda q: model.clear_at(fingers(q, arm, FINGERS_HOLD), arm, what, elsewhere))
+
+    def _as_commanded(self, q: np.ndarray, arm: str, opening: float) -> np.ndarray:
+        """q with the fingers as a move of ``arm`` commands them: its own at ``opening``,
+        the other arm's open (IK leaves them as it found them)."""
+        q = q.copy()
+        for a in ARMS:
+            q[self._finger_q[a]] = opening if a == arm else FINGERS_OPEN
+        return q
+
+    def _poses_for(self, arm: str, delivery: Delivery, q: np.ndarray, position,
+                   elsewhere: frozenset[str] = frozenset()) -> list[Step]:
+        """Every pose of one delivery by ``arm``, from q, each clear of the objects not
+        ``elsewhere`` (IK's collision test, with the PlanningModel)."""
+        x, y, _ = position
+        h = self._grasp_heights[delivery.object_id]
+        what = delivery.object_id
+        empty, carrying = self._pose_tests(arm, what, elsewhere)
+
+        def solve(target, seed, words, clear, **options):
+            return self._planner.solve(arm, top_down(target), seed, words, clear=clear, **options).q
+
+        def waypoint(target, seed, clear):
+            """A pose for a better path; skipped (None) when IK finds none."""
+            try:
+                return solve(target, seed, "a waypoint", clear, fallback=False)
+            except UnreachableTarget:
+                return None
+
+        high = waypoint((x, y, TRANSIT_HEIGHT), q, empty)
+        heights = np.arange(h + APPROACH_HEIGHT, h, -DESCENT_STEP)    # a vertical line
+        down, seed = [], q if high is None else high
+        for z in heights:
+            seed = solve((x, y, z), seed, f"above {what}", empty)
+            down.append(seed)
+        at = solve((x, y, h), seed, what, empty)
+        if _largest_step(down + [at]) > BRANCH_JUMP:
+            # IK changed branch on the way down (the seeded solve failed and a restart
+            # found another), so the last few centimetres would swing the wrist among the
+            # neighbours: build the line from the grasp up instead, and change branch up
+            # where there is room.
+            up, seed = [], at
+            for z in heights[::-1]:
+                seed = solve((x, y, z), seed, f"above {what}", empty)
+                up.append(seed)
+            if _largest_step([at] + up) < _largest_step(down + [at]):
+                down = up[::-1]
+        hx, hy, hz = handover_point(delivery.hand)
+        over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0], carrying)
+        handover = solve((hx, hy, hz), down[0] if over is None else over,
+                         f"the handover pose for {what}", carrying)
+        # A waypoint a few centimetres from the pose it leads to, on another IK branch,
+        # would turn that short move into a swing of several seconds (8 s seen at the
+        # handover): solve it from that pose instead, or leave it out.
+        high = self._same_branch(arm, high, down[0], (x, y, TRANSIT_HEIGHT), empty)
+        over = self._same_branch(arm, over, handover, (hx, hy, TRANSIT_HEIGHT), carrying)
+        # Back to the configuration the arm set off from when that was its ready pose: solved
+        # from the handover pose (on the far side of the other arm, another IK branch), the
+        # ready pose put the next delivery's first move on a 5 s swing (paper_2x5).
+        ready = q if self.at_ready(q, arm) else self._ready_configuration(handover, arm)
+        back = (down[0], at)
+        keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
+        path_down = [Step("move", arm, p, back=back) for p in keep([high] + down + [at])]
+        path_down[0] = replace(path_down[0], starts=what)
+        path_up = [Step("move", arm, p, what, FINGERS_HOLD, back=back)
+                   for p in keep(down[::-1] + [high, over, handover])]
+        path_away = [Step("move", arm, p) for p in keep([over, ready if ready is not None else q])]
+        return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
+                Step("offer", arm, handover, what, FINGERS_HOLD, back=back),
+                Step("wait_released", arm, handover, what)] + path_away
+
+    def _same_branch(self, arm: str, waypoint: np.ndarray | None, pose: np.ndarray,
+                     target, clear=None) -> np.ndarray | None:
+        """``waypoint`` (at ``target``) if the move from it to ``pose`` is no IK branch
+        change; else the waypoint solved from ``pose``, or None if that changes branch too."""
+        if waypoint is None or _largest_step([waypoint, pose]) <= BRANCH_JUMP:
+            return waypoint
+        try:
+            again = self._planner.solve(arm, top_down(target), pose, near_seed=True,
+                                        fallback=False, clear=clear).q
+        except UnreachableTarget:
+            return None
+        return again if _largest_step([again, pose]) <= BRANCH_JUMP else None
+
+    # ---------------------------------------------------------------- the path check
+
+    def _cleared(self, steps: list[Step], q: np.ndarray, elsewhere: frozenset[str], target: str,
+                 t: float) -> ClearedPlan:
+        """``steps`` (from q, delivering ``target``) with each move that passes closer
+        than MIN_CLEARANCE to an object not ``elsewhere`` split into pieces that do not
+        (the target itself: closer than touching, before it is grasped); when it is the
+        other arm that is in the way, that arm is first tucked back into its home pose.
+        In each move the other arm stays where it is."""
+        if self._clearance is None:
+            return ClearedPlan(steps, steps[-1].q if steps else q, target=target)
+        out, tucked = [], False
+        taken = {}                   # the waypoints of each move so far, by its two ends
+        detours, tight = [], []
+        q = q.copy()
+        for step, ignore, allowance in _obstacles_along(steps, elsewhere, target):
+            if step.kind != "move":
+                out.append(step)
+                continue
+            goal = step.q.copy()
+            still = self._planner.arm_indices(other_arm(step.arm))
+            goal[still] = q[still]
+            q = self._as_commanded(q, step.arm, step.fingers)
+            goal = self._as_commanded(goal, step.arm, step.fingers)
+            held = step.object_id if step.fingers == FINGERS_HOLD and step.object_id else None
+            first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
+            other = other_arm(step.arm)
+            if first.distance < MIN_CLEARANCE and first.what == f"the {other} arm" and \
+                    not tucked:
+                home = self._planner.with_arm_at_sync(q, other)
+                home[self._finger_q[other]] = FINGERS_CLOSED
+                if not np.allclose(home, q) and \
+                        self._clearance.along(q, home, other, None, ignore).distance >= MIN_CLEARANCE:
+                    tucked = True
+                    out.append(Step("move", other, home, fingers=FINGERS_CLOSED))
+                    q = home
+                    goal[still] = home[still]
+                    first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
+            if first.distance < MIN_CLEARANCE and self._at_sync(q, step.arm) and held is None:
+                ready = self._leaving_sync(q, step.arm, ignore)
+                if ready is not None:     # the delivery starts with this move, then
+                    out.append(Step("move", step.arm, ready, fingers=FINGERS_CLOSED,
+                                    starts=step.starts))
+                    step = replace(step, starts="")
+                    q = ready.copy()
+                    q[self._finger_q[step.arm]] = step.fingers
+                    first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
+            pieces = [goal]
+            if first.distance < MIN_CLEARANCE:
+                def clear(a, b, arm=step.arm, held=held, ignore=ignore, allowance=allowance):
+                    return self._clearance.along(a, b, arm, held, ignore, allowance,
+                                                 measure=False).distance >= MIN_CLEARANCE
+                split = self._way_back(taken, q, goal, step.arm, clear) or \
+                    self._split(step.arm, q, goal, clear)
+                record = PathNote(
+                    t, step.arm, f"carrying {held}" if held else "moving", first.what,
+                    round(first.distance, 4),
+                    tuple(np.round(self._planner.tcp_pose(q, step.arm).translation(), 3)),
+                    tuple(np.round(self._planner.tcp_pose(goal, step.arm).translation(), 3)))
+                (tight if split is None else detours).append(record)
+                pieces = split or pieces
+            taken[self._key(q, goal, step.arm)] = pieces
+            out.append(replace(step, q=goal, via=tuple(pieces[:-1])))
+            q = goal
+        return ClearedPlan(out, q, detours, tight, target)
+
+    def _at_sync(self, q: np.ndarray, arm: str) -> bool:
+        k = self._planner.arm_indices(arm)
+        return bool(np.allclose(q[k], self._planner.with_arm_at_sync(q, arm)[k], atol=0.02))
+
+    def _ready_configuration(self, q: np.ndarray, arm: str) -> np.ndarray | None:
+        """q with ``arm`` at its ready pose, always in the same configuration (solved once,
+        from the synchronisation pose), so every delivery starts and ends where the other
+        arm's plans expect it; None if IK cannot reach it."""
+        if arm not in self._ready_q:
+            try:
+                self._ready_q[arm] = self._planner.solve(
+                    arm, top_down(ready_point(arm)), self._planner.with_arm_at_sync(q, arm),
+                    "the ready pose").q[self._planner.arm_indices(arm)]
+            except UnreachableTarget:
+                return None
+        ready = q.copy()
+        ready[self._planner.arm_indices(arm)] = self._ready_q[arm]
+        return ready
+
+    def _leaving_sync(self, q: np.ndarray, arm: str, ignore: frozenset[str]) -> np.ndarray | None:
+        """q with ``arm`` moved from the synchronisation pose to its ready pose, fingers
+        closed, if that move keeps clear; else None. Open, the fingers brush the robot's
+        body on the way (3 mm into it, the right arm, measured)."""
+        ready = self._ready_configuration(q, arm)
+        if ready is None:
+            return None
+        start = q.copy()
+        start[self._finger_q[arm]] = ready[self._finger_q[arm]] = FINGERS_CLOSED
+        if self._clearance.along(start, ready, arm, None, ignore).distance < MIN_CLEARANCE:
+            return None
+        return ready
+
+    def _key(self, q0, q1, arm) -> tuple[bytes, bytes]:
+        k = self._planner.arm_indices(arm)
+        return q0[k].tobytes(), q1[k].tobytes()
+
+    def _way_back(self, taken, q0, q1, arm, clear) -> list[np.ndarray] | None:
+        """The waypoints of an earlier move from q1 to q0, reversed, if they keep clear
+        now (a lift retraces a descent that had to be split, with the object held)."""
+        back = taken.get(self._key(q1, q0, arm))
+        if back is None or len(back) < 2:
+            return None
+        way = [p.copy() for p in back[-2::-1]] + [q1]
+        for p in way[:-1]:
+            for a in ARMS:
+                p[self._finger_q[a]] = q1[self._finger_q[a]]
+        start = q0
+        for p in way:
+            if not clear(start, p):
+                return None
+            start = p
+        return way
+
+    def _split(self, arm, q0, q1, clear) -> list[np.ndarray] | None:
+        """Waypoints from q0 (exclusive) to q1 whose segments are all ``clear``, or None: the
+        TCP's straight line between the two, bisected, or failing that a line over a
+        raised middle point."""
+        if not all(_points_down(self._planner.tcp_pose(q, arm)) for q in (q0, q1)):
+            return None
+        for raise_by in (0.0,) + RAISES:
+            way = self._bisect(arm, q0, q1, clear, 0, raise_by)
+            if way is not None:
+                return way
+        return None
+
+    def _bisect(self, arm, q0, q1, clear, depth, raise_by=0.0) -> list[np.ndarray] | None:
+        if clear(q0, q1):
+            return [q1]
+        if depth == MAX_SPLITS:
+            return None
+        ends = [self._planner.tcp_pose(q, arm).translation() for q in (q0, q1)]
+        middle = (ends[0] + ends[1]) / 2 + [0.0, 0.0, raise_by]
+        try:
+            qm = self._planner.solve(arm, top_down(middle), (q0 + q1) / 2, near_seed=True,
+                                     fallback=False).q
+        except UnreachableTarget:
+            return None
+        first = self._bisect(arm, q0, qm, clear, depth + 1)
+        second = self._bisect(arm, qm, q1, clear, depth + 1) if first is not None else None
+        return None if second is None else first + second
+
+    def at_ready(self, q: np.ndarray, arm: str) -> bool:
+        return bool(np.linalg.norm(self._planner.tcp_pose(q, arm).translation()
+                                   - ready_point(arm)) < 0.01)
+
+    def plan_return(self, q: np.ndarray, arms, person_holds, t: float) -> Planned:
+        """After an abort (the person moved on during a delivery), from q: each arm of
+        ``arms`` ((arm, held, back, letting_go), in the order they go) lets go of what the
+        person took (``letting_go``), or puts back what it holds (``back``: as Step.back),
+        or rises above the stack; then goes home. Each move is checked like a delivery's."""
+        ignore = frozenset(o for o in person_holds if o)
+        notes, steps, detours, tight = _Notes(), [], [], []
+        for arm, held, back, letting_go in arms:
+            plan = self._cleared(self._going_home(arm, q, held, back, letting_go, t, notes), q,
+                                 ignore, held or "", t)
+            detours += plan.detours
+            tight += plan.tight
+            steps += plan.steps
+            q = plan.q
+        return Planned(in_turn(steps), notes.frozen(detours, tight))
+
+    def _going_home(self, arm: str, q: np.ndarray, held: str | None, back: tuple,
+                    letting_go: str | None, t: float, notes: _Notes) -> list[Step]:
+        """One arm's way home after an abort, from q."""
+        try:
+            home = self._planner.solve(arm, top_down(ready_point(arm)), q, "the ready pose").q
+        except UnreachableTarget:
+            home = q
+        steps = []
+        if letting_go is not None:
+            steps = [Step("wait_released", arm, object_id=letting_go)]
+        elif held is not None and back:
+            above, at = back
+            notes.returned.append((t, held, arm))
+            steps = [Step("move", arm, above, held, FINGERS_HOLD),
+                     Step("move", arm, at, held, FINGERS_HOLD), Step("release", arm, at, held),
+                     Step("move", arm, above)]
+        else:
+            x, y, z = self._planner.tcp_pose(q, arm).translation()
+            if z < TRANSIT_HEIGHT:
+                try:
+                    steps = [Step("move", arm, self._planner.solve(
+                        arm, top_down((x, y, TRANSIT_HEIGHT)), q, "a pose above the stack").q)]
+                except UnreachableTarget:
+                    pass
+        return steps + [Step("move", arm, home)]
+
