@@ -193,3 +193,32 @@ def test_two_arms_that_block_each_other_do_not_wait_for_ever(station, controller
     tucks = [step for lane in s.lanes for step in lane.steps
              if step.kind == "move" and np.allclose(step.q, p.with_arm_at_sync(step.q, step.arm))]
     assert tucks and s.waits
+
+
+def test_the_way_down_to_an_object_is_one_smooth_motion_on_its_vertical_line(station, controller):
+    """The descent's IK points, 3 cm apart, are one move played as one spline: it is
+    quicker than stopping at each point, and the TCP stays on the vertical line."""
+    from tcirl_drake.learning.assistance import Delivery
+    deliveries = controller.delivery_planner
+    poses = station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context()))
+    item = next(i for i in station.stock if i.id == "part_blue_square_1")
+    p = controller.planner
+    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
+    q = p.solve("right", top_down(ready_point("right")), q).q
+    plan = deliveries.plan_delivery(Delivery(item.id, item.kind, "right", 0.0, "right",
+                                             item.position), q, poses)
+    grasp = next(k for k, s in enumerate(plan.steps) if s.kind == "grasp")
+    down = plan.steps[grasp - 1]
+    assert down.line and len(down.via) >= 3
+    start = plan.steps[grasp - 2].q
+    smooth = controller._retimer.motion(start, down.q, via=down.via, smooth=True)
+    stopping = controller._retimer.motion(start, down.q, via=down.via)
+    assert smooth.duration < 0.7 * stopping.duration
+    # the line through the IK points (each within IK's 2 mm of the object's vertical)
+    x, y = np.mean([p.tcp_pose(q, "right").translation()[:2] for q in (start, *down.via, down.q)], axis=0)
+    for t in np.linspace(0.0, smooth.duration, 50):
+        tcp = p.tcp_pose(smooth.sample_at(t)[0], "right").translation()
+        assert np.hypot(tcp[0] - x, tcp[1] - y) < 0.002
+    v = np.array([smooth.sample_at(t)[1] for t in np.linspace(0.0, smooth.duration, 200)])
+    assert np.all(np.abs(v) <= controller._velocity_limits * (1 + 1e-3) + 1e-6)

@@ -1,7 +1,9 @@
 """The robot's joint-space motions, timed by Drake's Toppra.
 
 An ``ArmMotion`` goes from q0 to q1, straight or through ``via`` waypoints (the polyline in
-joint space that the path check cleared). Each straight piece is retimed by ``Toppra``:
+joint space that the path check cleared), or, ``smooth``, along one cubic spline through
+them (points of one Cartesian line, so the arm need not stop at each). Each straight piece
+(or the spline) is retimed by ``Toppra``:
 time-optimal under the joint velocity limits (the YuMi's, from its model), a joint
 acceleration limit (ACCELERATION_LIMIT) and the TCP speed limit (TCP_SPEED_LIMIT, the
 YuMi's maximum), starting and ending at rest, so the arm stops at each waypoint and
@@ -58,8 +60,12 @@ class Retimer:
         self._acceleration = np.full(plant.num_positions(), acceleration_limit)
         self._tcp_speed = tcp_speed_limit
 
-    def motion(self, q0, q1, via=()) -> ArmMotion:
+    def motion(self, q0, q1, via=(), smooth: bool = False) -> ArmMotion:
         points = [np.asarray(p, float) for p in (q0, *via, q1)]
+        points = [p for k, p in enumerate(points) if k == 0 or np.max(np.abs(p - points[k - 1])) >= 1e-9]
+        if smooth and len(points) > 2:
+            piece = self._retimed(*points)
+            return ArmMotion(points[0], points[-1], (piece,), (0.0,), piece.end_time())
         pieces, starts, t = [], [], 0.0
         for a, b in zip(points, points[1:]):
             if np.max(np.abs(b - a)) < 1e-9:
@@ -70,11 +76,19 @@ class Retimer:
             t += piece.end_time()
         return ArmMotion(points[0], points[-1], tuple(pieces), tuple(starts) or (0.0,), t)
 
-    def _retimed(self, a: np.ndarray, b: np.ndarray) -> PathParameterizedTrajectory:
-        path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.column_stack([a, b]))
+    def _retimed(self, *points: np.ndarray) -> PathParameterizedTrajectory:
+        """The time-optimal trajectory along the straight line between two points, or along
+        the cubic spline through more (at rest at both ends)."""
+        if len(points) == 2:
+            path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.column_stack(points))
+        else:
+            lengths = np.cumsum([0.0] + [np.linalg.norm(b - a) for a, b in zip(points, points[1:])])
+            zero = np.zeros(len(points[0]))
+            path = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+                lengths / lengths[-1], np.column_stack(points), zero, zero)
         options = CalcGridPointsOptions()
         options.max_seg_length = GRID_SEGMENT
-        options.min_points = 10
+        options.min_points = 10 * (len(points) - 1)
         toppra = Toppra(path, self._plant, Toppra.CalcGridPoints(path, options))
         toppra.AddJointVelocityLimit(-self._velocity, self._velocity)
         toppra.AddJointAccelerationLimit(-self._acceleration, self._acceleration)
@@ -82,7 +96,8 @@ class Retimer:
             toppra.AddFrameTranslationalSpeedLimit(frame, self._tcp_speed)
         s = toppra.SolvePathParameterization()
         if s is None:     # Toppra found no parameterization: the move at the slowest limit
-            duration = float(np.max(np.abs(b - a) / (0.5 * self._velocity))) * 1.5
+            duration = sum(float(np.max(np.abs(b - a) / (0.5 * self._velocity)))
+                           for a, b in zip(points, points[1:])) * 1.5
             s = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
                 [0.0, duration], np.array([[0.0, 1.0]]), np.zeros(1), np.zeros(1))
         return PathParameterizedTrajectory(path, s)

@@ -104,6 +104,8 @@ class Step(Immutable):
     starts: str = ""               # the object whose delivery begins with this step
     via: tuple = ()                # move: waypoints to pass through on the way to q
     until: int = 0                 # after: how many of its steps the other lane has done
+    line: bool = False             # move: on the vertical line over the object; a run of
+                                   # them is one smooth motion (see ``smoothed``)
 
 
 class PathNote(NamedTuple):
@@ -222,6 +224,25 @@ class Planned(NamedTuple):
         return [step for lane in self.lanes for step in lane if step.kind != "after"]
 
 
+def smoothed(steps: list[Step]) -> list[Step]:
+    """``steps`` with each run of moves along a vertical line (``line``, none re-routed by
+    the path check) made one move through their targets, played as one smooth motion
+    instead of stopping every DESCENT_STEP: the joint-space spline through points of the
+    line keeps closer to it than the straight pieces between them did."""
+    out: list[Step] = []
+    for step in steps:
+        if step.kind == "move" and step.line and step.via:      # re-routed: as it is
+            step = replace(step, line=False)
+        last = out[-1] if out else None
+        if step.kind == "move" and step.line and last is not None and last.kind == "move" \
+                and last.line and (last.arm, last.fingers, last.object_id) == \
+                (step.arm, step.fingers, step.object_id):
+            out[-1] = replace(step, via=last.via + (last.q,), starts=last.starts, back=last.back)
+        else:
+            out.append(step)
+    return out
+
+
 def in_turn(steps: list[Step]) -> tuple[tuple[Step, ...], tuple[Step, ...]]:
     """Lanes that run ``steps`` in their order: where the arm changes, the new arm's lane
     first waits ("after") until the other's has done everything before."""
@@ -338,6 +359,7 @@ class DeliveryPlanner:
             fetch = self._cleared(poses[:k], q, elsewhere, delivery.object_id, t)
             away = self._cleared(poses[k:], fetch.q, elsewhere | {delivery.object_id},
                                  delivery.object_id, t)
+            fetch.steps, away.steps = smoothed(fetch.steps), smoothed(away.steps)
             plan = DeliveryPlan(arm, delivery, fetch, away)
             if best is None or plan.worst > best.worst:
                 best = plan
@@ -424,10 +446,12 @@ class DeliveryPlanner:
         ready = q if self.at_ready(q, arm) else self._ready_configuration(handover, arm)
         back = (down[0], at)
         keep = lambda poses: [p for p in poses if p is not None]  # noqa: E731
-        path_down = [Step("move", arm, p, back=back) for p in keep([high] + down + [at])]
+        vertical = keep([high] + down + [at])           # from the first on: over the object
+        path_down = [Step("move", arm, p, back=back, line=k > 0) for k, p in enumerate(vertical)]
         path_down[0] = replace(path_down[0], starts=what)
-        path_up = [Step("move", arm, p, what, FINGERS_HOLD, back=back)
-                   for p in keep(down[::-1] + [high, over, handover])]
+        up = keep(down[::-1] + [high])
+        path_up = [Step("move", arm, p, what, FINGERS_HOLD, back=back, line=True) for p in up] + [
+            Step("move", arm, p, what, FINGERS_HOLD, back=back) for p in keep([over, handover])]
         path_away = [Step("move", arm, p) for p in keep([over, ready if ready is not None else q])]
         return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
                 Step("offer", arm, handover, what, FINGERS_HOLD, back=back),

@@ -509,7 +509,8 @@ class DualArmController(LeafSystem):
             q = s.q.copy()
             q[self._arm_q[k]] = target[self._arm_q[k]]
             return q
-        return self._retimer.motion(s.q, own(step.q), via=tuple(own(p) for p in step.via))
+        return self._retimer.motion(s.q, own(step.q), via=tuple(own(p) for p in step.via),
+                                    smooth=step.line)
 
     def _apart(self, s: ControllerState, k: int, motion: ArmMotion, step: Step) -> bool:
         """Arm k's ``motion`` keeps MIN_CLEARANCE from the other arm at every instant,
