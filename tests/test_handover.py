@@ -236,7 +236,9 @@ def test_the_next_step_is_fetched_while_the_person_assembles(scenario):
         _delivery(stock, "fastener_square_1", "left", "left")), ahead=Assistance(
         10, _delivery(stock, "part_blue_square_2", "right", "right"),
         _delivery(stock, "fastener_square_2", "left", "left")))
-    workcell = build_workcell(scenario, GRID, scenario.teaching.human, fixed_command=command,
+    from dataclasses import replace
+    ahead = replace(scenario, collaboration=replace(scenario.collaboration, fetch_ahead=True))
+    workcell = build_workcell(ahead, GRID, scenario.teaching.human, fixed_command=command,
                               human_first=0)
 
     def done(w):

@@ -24,7 +24,7 @@ An arm holding an object out lets go on its own once the person has it (an ``off
 When the person does something else during a delivery (the observed placements change),
 the arms put back what they hold and go home, then it plans afresh.
 
-Fetching ahead: once both objects of a step are in the person's hands, the arms fetch the
+Fetching ahead (``fetch_ahead``): once both objects of a step are in the person's hands, the arms fetch the
 command's ``ahead`` assistance (the step after, if the person places as predicted) and
 hold it out while the person is still assembling. When the placement the estimator then
 sees is the predicted one, and the policy's assistance for it is the same (location, kinds
@@ -132,8 +132,9 @@ def _with(pair: tuple, k: int, value) -> tuple:
 
 class DualArmController(LeafSystem):
     def __init__(self, station_plant: MultibodyPlant, delivery_planner: DeliveryPlanner,
-                 rate_hz: float = 50.0):
+                 rate_hz: float = 50.0, fetch_ahead: bool = True):
         super().__init__()
+        self._fetch_ahead = fetch_ahead
         self.delivery_planner = delivery_planner
         planner = self._planner = delivery_planner.planner
         self._clearance = delivery_planner.clearance
@@ -322,8 +323,8 @@ class DualArmController(LeafSystem):
                 planned = self.delivery_planner.plan_assistance(command.outcome, start, t,
                                                                 self._observe(context))
                 s = self._run(replace(s, handled=command.placed), planned)
-            elif command.placed == s.handled and command.ahead is not None and \
-                    s.ahead_for is None:
+            elif self._fetch_ahead and command.placed == s.handled and \
+                    command.ahead is not None and s.ahead_for is None:
                 planned = self.delivery_planner.plan_assistance(command.ahead, start, t,
                                                                 self._observe(context))
                 s = self._run(replace(s, ahead_for=command.expected, ahead=command.ahead), planned)

@@ -102,6 +102,9 @@ class CollaborationConfig:
     human: typing.Optional[HumanConfig] = None   # None: the person who taught
     # simulated runs: also time the same person doing the same task alone (no robot)
     compare_alone: bool = True
+    # fetch the step after the predicted one while the person assembles (off: the arms
+    # then move while the person's hands do, and the plans leave the person out)
+    fetch_ahead: bool = False
 
 
 @dataclass

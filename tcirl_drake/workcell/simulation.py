@@ -78,14 +78,15 @@ class Workcell:
             self.estimator.GetMyContextFromRoot(self.context))
 
 
-def delivery_controller(station: Station, seed: int) -> DualArmController:
+def delivery_controller(station: Station, seed: int, fetch_ahead: bool = True) -> DualArmController:
     """The DualArmController of ``station``, with its planner and path check."""
     scene = SceneIndex.of(station.plant, station.stock)
     model = PlanningModel(station.directives, station.stock, {
         o: grasp_offset("robot_left", info) for o, info in scene.objects.items()}, scene.object_bodies)
     planner = ArmPlanner(YUMI_POSE, seed=seed, model=model)
     return DualArmController(station.plant, DeliveryPlanner(
-        planner, {item.id: GRASP_TCP_HEIGHT for item in station.stock}, clearance=model))
+        planner, {item.id: GRASP_TCP_HEIGHT for item in station.stock}, clearance=model),
+        fetch_ahead=fetch_ahead)
 
 
 def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *,
@@ -107,7 +108,8 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
             sensor_config.dropout_rate, sensor_config.misidentification_rate, seed, rest))
         estimator = builder.AddNamedSystem("assembly_state_estimator", AssemblyStateEstimator(
             scene, grid, scenario.workcell.grid_placement(), rest))
-        controller = builder.AddNamedSystem("dual_arm_controller", delivery_controller(station, seed))
+        controller = builder.AddNamedSystem("dual_arm_controller", delivery_controller(
+            station, seed, scenario.collaboration.fetch_ahead))
         shoulders = hand_origins(plant)
         home = np.array([HAND_HOME[a] for _ in HANDS for a in ("x", "y", "z")])
         person = builder.AddNamedSystem("simulated_human", SimulatedHuman(
