@@ -301,19 +301,18 @@ class DeliveryPlanner:
         notes = _Notes()
         elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
         tool_elsewhere = elsewhere | {assistance.part.object_id}
-        for part_arm, tool_arm in ((assistance.part.arm, other_arm(assistance.part.arm)),):
-            part = self._plan_delivery(replace(assistance.part, arm=part_arm), q_start,
-                                       elsewhere, t, _Notes(), only=True)
-            tool = part and part.alone and self._plan_delivery(
-                replace(assistance.tool, arm=tool_arm), q_start, tool_elsewhere, t, _Notes(),
-                only=True)
-            if tool and tool.alone:
-                notes.plans += [(t, assistance.part.object_id, part_arm, assistance.part.hand),
-                                (t, assistance.tool.object_id, tool_arm, assistance.tool.hand)]
-                lanes = {part_arm: tuple(part.steps), tool_arm: tuple(tool.steps)}
-                return Planned((lanes["left"], lanes["right"]),
-                               notes.frozen(detours=part.detours + tool.detours,
-                                            tight=part.tight + tool.tight))
+        part_arm, tool_arm = assistance.part.arm, other_arm(assistance.part.arm)
+        part = self._plan_delivery(assistance.part, q_start, elsewhere, t, _Notes(), only=True)
+        tool = part and part.alone and self._plan_delivery(
+            replace(assistance.tool, arm=tool_arm), q_start, tool_elsewhere, t, _Notes(),
+            only=True)
+        if tool and tool.alone:
+            notes.plans += [(t, assistance.part.object_id, part_arm, assistance.part.hand),
+                            (t, assistance.tool.object_id, tool_arm, assistance.tool.hand)]
+            lanes = {part_arm: tuple(part.steps), tool_arm: tuple(tool.steps)}
+            return Planned((lanes["left"], lanes["right"]),
+                           notes.frozen(detours=part.detours + tool.detours,
+                                        tight=part.tight + tool.tight))
         part = self._plan_delivery(assistance.part, q_start, elsewhere, t, notes)
         tool = self._plan_delivery(assistance.tool, part.q if part else q_start,
                                    tool_elsewhere, t, notes)
