@@ -132,7 +132,7 @@ def _with(pair: tuple, k: int, value) -> tuple:
 
 class DualArmController(LeafSystem):
     def __init__(self, station_plant: MultibodyPlant, delivery_planner: DeliveryPlanner,
-                 rate_hz: float = 50.0, fetch_ahead: bool = True):
+                 rate_hz: float = 50.0, fetch_ahead: bool = False):
         super().__init__()
         self._fetch_ahead = fetch_ahead
         self.delivery_planner = delivery_planner

@@ -78,7 +78,7 @@ class Workcell:
             self.estimator.GetMyContextFromRoot(self.context))
 
 
-def delivery_controller(station: Station, seed: int, fetch_ahead: bool = True) -> DualArmController:
+def delivery_controller(station: Station, seed: int, fetch_ahead: bool = False) -> DualArmController:
     """The DualArmController of ``station``, with its planner and path check."""
     scene = SceneIndex.of(station.plant, station.stock)
     model = PlanningModel(station.directives, station.stock, {
