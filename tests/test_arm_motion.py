@@ -155,14 +155,15 @@ def test_a_move_into_the_other_arms_way_waits_until_it_has_gone(controller, pose
     np.testing.assert_allclose(s.q[right_arm], both_ready[right_arm])
 
 
-def test_two_arms_that_block_each_other_do_not_wait_for_ever(station, controller):
+def test_two_arms_that_block_each_other_do_not_wait_for_ever(station):
     """Each arm picking from the other's side of the stack (paper_4x3's blue part by the
     left arm, its square fastener by the right): from their ready poses, over the outer
     columns, each arm's way down goes under the other. One tucks back into its home pose
     and returns once the other has gone by, and both reach their handover poses (the
     person taking each object held out)."""
     from dataclasses import replace
-    from tcirl_drake.learning.assistance import Assistance, Delivery
+    from tcirl_drake.learning.assistance import Delivery
+    controller = delivery_controller(station, seed=0)   # IK's restarts as in a fresh run
     deliveries = controller.delivery_planner
     deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context())))
@@ -172,11 +173,14 @@ def test_two_arms_that_block_each_other_do_not_wait_for_ever(station, controller
         return Delivery(object_id, stock[object_id].kind, arm, 0.0, hand, stock[object_id].position)
     p = controller.planner
     q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
-    planned = deliveries.plan_assistance(Assistance(
-        9, delivery("part_blue_square_1", "left", "right"),
-        delivery("fastener_square_3", "right", "left")), q, 0.0)
-    assert [a for _, _, a, _ in planned.notes.plans] == ["left", "right"]
-    s = ControllerState(lanes=(Lane(planned.lanes[0]), Lane(planned.lanes[1])), q=q)
+    # (a run plans these two one after the other; here both lanes start at once)
+    poses = station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context()))
+    lanes = [deliveries.plan_delivery(delivery(object_id, arm, hand), q, poses)
+             for object_id, arm, hand in (("part_blue_square_1", "left", "right"),
+                                          ("fastener_square_3", "right", "left"))]
+    assert [plan.arm for plan in lanes] == ["left", "right"] and all(plan.alone for plan in lanes)
+    s = ControllerState(lanes=(Lane(tuple(lanes[0].steps)), Lane(tuple(lanes[1].steps))), q=q)
     context = controller.CreateDefaultContext()
     controller.GetInputPort("human_holds").FixValue(context, (None, None))   # nobody takes them
     t, offered = 0.0, {}
@@ -222,3 +226,43 @@ def test_the_way_down_to_an_object_is_one_smooth_motion_on_its_vertical_line(sta
         assert np.hypot(tcp[0] - x, tcp[1] - y) < 0.002
     v = np.array([smooth.sample_at(t)[1] for t in np.linspace(0.0, smooth.duration, 200)])
     assert np.all(np.abs(v) <= controller._velocity_limits * (1 + 1e-3) + 1e-6)
+
+
+@pytest.mark.parametrize("part_id, tool_id", [("part_blue_square_2", "fastener_hex_3"),
+                                              ("part_yellow_hex_1", "fastener_hex_2")])
+def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
+        station, part_id, tool_id):
+    """Each object goes by the arm on its receiving hand's side, and beyond the staging
+    poses (the person's side of the desk) a gripper moves only along the line into its
+    handover pose and back: the arm handing over on the far side swung its gripper 10 cm
+    into the person's side, through a waiting hand (paper_4x3, before)."""
+    from tcirl_drake.learning.assistance import Assistance, Delivery
+    from tcirl_drake.systems.delivery_planner import STAGE_X
+    controller = delivery_controller(station, seed=0)
+    deliveries = controller.delivery_planner
+    deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    stock = {i.id: i for i in station.stock}
+    p = controller.planner
+    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
+    for arm in ("left", "right"):
+        q = p.solve(arm, top_down(ready_point(arm)), q).q
+    # the policy's arms: the right arm for both (each object goes by its hand's)
+    part, tool = (Delivery(o, stock[o].kind, "right", 0.0, hand, stock[o].position)
+                  for o, hand in ((part_id, "right"), (tool_id, "left")))
+    planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
+    assert planned.notes.failures == ()
+    assert {(o, a) for _, o, a, _ in planned.notes.plans} == {(part_id, "left"), (tool_id, "right")}
+    for arm, lane in zip(("left", "right"), planned.lanes):
+        hy = handover_point("right" if arm == "left" else "left")[1]
+        at = q.copy()
+        for step in lane:
+            if step.kind != "move":
+                continue
+            own = np.isin(np.arange(18), p.arm_indices(arm))
+            motion = controller._retimer.motion(at, np.where(own, step.q, at), via=tuple(
+                np.where(own, v, at) for v in step.via), smooth=step.line)
+            _, points = _tcp_path(controller, motion, arm, samples=60)
+            beyond = points[:, 0] > STAGE_X + 0.015
+            assert np.all(np.abs(points[beyond, 1] - hy) < 0.02), (arm, step)
+            at = np.where(own, step.q, at)

@@ -55,9 +55,10 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     assert timing["simulated_s"] < 60.0, "the handover did not finish"
     # Each arm is after its object before it grasps it, and after nothing once it has let go
     # (what the safety monitor lets that gripper touch).
+    # (each by the arm on its receiving hand's side, not the policy's nearer arm)
     assert [(o, a) for _, o, a, _ in workcell.arm_notes().plans] == [
-        ("part_blue_square_1", "right"), ("fastener_square_1", "left")]
-    for k, object_id in enumerate(("fastener_square_1", "part_blue_square_1")):
+        ("part_blue_square_1", "left"), ("fastener_square_1", "right")]
+    for k, object_id in enumerate(("part_blue_square_1", "fastener_square_1")):
         seen = []
         for handling, grasp in ports:
             if (handling[k], grasp[k]) != (seen[-1] if seen else (None, None)):
@@ -254,8 +255,10 @@ def test_the_next_step_is_fetched_while_the_person_assembles(scenario):
     # every object came from the robot, none from the person's own fetching
     assert [o for _, o, _ in workcell.handovers] == [
         "part_blue_square_1", "fastener_square_1", "part_blue_square_2", "fastener_square_2"]
-    started = {o: t for t, o, _ in workcell.arm_notes().started}
+    planned = {o: t for t, o, _, _ in workcell.arm_notes().plans}
     placed_11 = next(p.t for p in workcell.estimator.GetOutputPort("placements").Eval(
         workcell.estimator.GetMyContextFromRoot(workcell.context)) if p.location == 11)
-    assert started["part_blue_square_2"] < placed_11        # fetched while the person assembled
+    # planned while the person was still assembling at 11 (each part here lies on the
+    # other arm's half of the stack, so that arm first tucks back out of the way)
+    assert planned["part_blue_square_2"] < placed_11
     assert workcell.held == set()

@@ -135,7 +135,7 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
     deliveries = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=clearance)
     controller = DualArmController(station.plant, deliveries)
     kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
-    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", _slot(station, "fastener_hex_2"))
+    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "right", _slot(station, "fastener_hex_2"))
     steps, right = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0).lanes
     k = [s.kind for s in steps].index("grasp") - 1            # the last move down
     before = steps[k - 1].q
@@ -177,7 +177,7 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
     checker.observe(poses)
     deliveries = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=checker)
     kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
-    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "left", (x, y, 0.0))
+    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "right", (x, y, 0.0))
     planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
     assert planned.steps == []
     object_id, arm, reason = planned.notes.failures[0]

@@ -1,9 +1,12 @@
 """Delivery planning: the poses and moves of a part or fastener delivery, before any arm moves.
 
 A ``DeliveryPlanner`` plans, with the ArmPlanner's IK, each delivery of an Assistance (the
-part, then the fastener): above the object, down to it, grasp, lift, to the handover pose
-in front of the receiving hand, hold it out until the person takes it, back to the arm's
-ready pose (one configuration per arm, solved once). A target neither arm can reach is
+part, then the fastener), by the arm on the receiving hand's side: above the object, down
+to it, grasp, lift, to a staging pose in front of the stack, straight along x into the
+handover pose in front of the receiving hand, hold it out until the person takes it,
+straight back out, and back to the arm's ready pose (one configuration per arm, solved
+once). So an arm crosses the desk only on the robot's side of it, and enters the
+person's side only on the line to its handover pose. A target neither arm can reach is
 noted in ``PlanNotes.failures`` (object, arm, reason) and the delivery is skipped.
 
 With a PlanningModel (Drake's SceneGraphCollisionChecker on the workcell), every pose is
@@ -38,6 +41,9 @@ from tcirl_drake.systems.planning_model import MIN_CLEARANCE, PlanningModel
 ARMS = ("left", "right")
 APPROACH_HEIGHT = 0.09           # TCP above the grasp height before going down (m)
 TRANSIT_HEIGHT = 0.18            # TCP height for moving over the stack (m)
+STAGE_X = 0.12                   # TCP x of the staging pose in front of each handover pose:
+                                 # the robot's side of the desk (the person's palms stay
+                                 # beyond x = 0.23 while they assemble)
 DESCENT_STEP = 0.03              # IK waypoints this far apart on the way down and up, so the
                                  # joint-space segments stay close to a vertical line
 FINGERS_OPEN, FINGERS_HOLD, FINGERS_CLOSED = 0.025, 0.021, 0.0
@@ -55,6 +61,17 @@ def last_back(steps, arm: str) -> tuple:
 
 def other_arm(arm: str) -> str:
     return "right" if arm == "left" else "left"
+
+
+def hand_side_arm(hand: str) -> str:
+    """The arm on the side of the person's ``hand`` (the robot faces the person: its left
+    arm is on the person's right)."""
+    return "left" if hand == "right" else "right"
+
+
+def _on_its_side(delivery: Delivery) -> bool:
+    """The object lies on its arm's half of the stack (or on the middle line)."""
+    return np.sign(ready_point(delivery.arm)[1]) * delivery.position[1] >= -0.01
 
 
 def ready_point(arm: str) -> tuple[float, float, float]:
@@ -95,7 +112,9 @@ def _obstacles_along(steps, elsewhere: frozenset[str], target: str):
 @dataclass(frozen=True)
 class Step(Immutable):
     kind: str                      # "move", "grasp", "release", "offer", "wait_released",
-                                   # "after" (wait for the other arm's lane)
+                                   # "after" (wait for the other arm's lane), "wait_placed"
+                                   # (until the person has placed object_id and their
+                                   # hands are clear of the arm)
     arm: str = ""
     q: np.ndarray | None = None    # move: the 18 YuMi positions to reach
     object_id: str = ""
@@ -291,30 +310,37 @@ class DeliveryPlanner:
                         person_holds=()) -> Planned:
         """Both deliveries of ``assistance`` from q_start, as one lane of steps per arm.
 
-        Both arms at once when they can: the part by the arm the assistance chose (the
-        nearer one) and the fastener by the other, when neither plan needs the other arm
-        moved out of its way; the controller keeps the arms apart on one time base.
-        Otherwise the deliveries follow each other, each by the arm the assistance chose.
-        (Each arm handing over on its own side was tried too: on paper_4x3's stack each
-        arm then picks from under the other's ready pose, and under the other arm while
-        it holds its object out, so the two take turns all the same.)"""
+        Each object goes by the arm on the side of the hand that receives it (``hand_side_arm``):
+        an arm handing over on the far side reaches there only on another IK branch, a
+        swing of about 4 rad that sweeps the gripper through where the person's hands
+        are. So the arms cross, when they must, at the stack, on the robot's side of the
+        desk, not at the handover poses. Both arms at once when neither plan needs the
+        other arm moved out of its way (the controller keeps the arms apart on one time
+        base) and each object lies on its arm's half of the stack (else one arm would pick
+        from under the other); otherwise the deliveries follow each other, the part first."""
         notes = _Notes()
         elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
         tool_elsewhere = elsewhere | {assistance.part.object_id}
-        part_arm, tool_arm = assistance.part.arm, other_arm(assistance.part.arm)
-        part = self._plan_delivery(assistance.part, q_start, elsewhere, t, _Notes(), only=True)
-        tool = part and part.alone and self._plan_delivery(
-            replace(assistance.tool, arm=tool_arm), q_start, tool_elsewhere, t, _Notes(),
-            only=True)
-        if tool and tool.alone:
-            notes.plans += [(t, assistance.part.object_id, part_arm, assistance.part.hand),
-                            (t, assistance.tool.object_id, tool_arm, assistance.tool.hand)]
-            lanes = {part_arm: tuple(part.steps), tool_arm: tuple(tool.steps)}
-            return Planned((lanes["left"], lanes["right"]),
-                           notes.frozen(detours=part.detours + tool.detours,
-                                        tight=part.tight + tool.tight))
-        part = self._plan_delivery(assistance.part, q_start, elsewhere, t, notes)
-        tool = self._plan_delivery(assistance.tool, part.q if part else q_start,
+        part_delivery = replace(assistance.part, arm=hand_side_arm(assistance.part.hand))
+        tool_delivery = replace(assistance.tool, arm=hand_side_arm(assistance.tool.hand))
+        part_arm, tool_arm = part_delivery.arm, tool_delivery.arm
+        if part_arm != tool_arm and all(_on_its_side(d) for d in (part_delivery, tool_delivery)):
+            # each planned with the other arm tucked away: where that arm really is at each
+            # instant is the controller's business (it keeps the two apart at run time)
+            part = self._plan_delivery(part_delivery, self._planner.with_arm_at_sync(
+                q_start, tool_arm), elsewhere, t, _Notes(), only=True)
+            tool = part and part.alone and self._plan_delivery(
+                tool_delivery, self._planner.with_arm_at_sync(q_start, part_arm),
+                tool_elsewhere, t, _Notes(), only=True)
+            if tool and tool.alone:
+                notes.plans += [(t, part_delivery.object_id, part_arm, part_delivery.hand),
+                                (t, tool_delivery.object_id, tool_arm, tool_delivery.hand)]
+                lanes = {part_arm: tuple(part.steps), tool_arm: tuple(tool.steps)}
+                return Planned((lanes["left"], lanes["right"]),
+                               notes.frozen(detours=part.detours + tool.detours,
+                                            tight=part.tight + tool.tight))
+        part = self._plan_delivery(part_delivery, q_start, elsewhere, t, notes)
+        tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
                                    tool_elsewhere, t, notes)
         plans = [p for p in (part, tool) if p is not None]
         return Planned(in_turn([step for plan in plans for step in plan.steps]),
@@ -323,16 +349,14 @@ class DeliveryPlanner:
 
     def _candidates(self, delivery: Delivery, q: np.ndarray, only: bool = False):
         """(arm, steps before its poses, the configuration they start from), in the order
-        tried: the chosen arm, the other arm, then each with the other arm first tucked
-        back into its home pose (an arm at its ready point can block the outer stack
+        tried: the chosen arm, then with the other arm first tucked back into its home
+        pose, then the other arm, alone and with the chosen one tucked (an arm at its ready point can block the outer stack
         column beside it: seen in the Table III runs, the left arm could not get above
         (0.01, 0.165) m past the right)."""
-        arms = (delivery.arm, other_arm(delivery.arm))
-        for arm in arms[:1] if only else arms:
+        for arm in (delivery.arm, other_arm(delivery.arm)):
             yield arm, [], q
-        if only:                   # that arm, without moving the other
-            return
-        for arm in arms:
+            if only:               # that arm, without moving the other
+                return
             tucked = self._planner.with_arm_at_sync(q, other_arm(arm))
             if not np.allclose(tucked, q):
                 yield arm, [Step("move", other_arm(arm), tucked, fingers=FINGERS_CLOSED)], tucked
@@ -431,14 +455,12 @@ class DeliveryPlanner:
             if _largest_step([at] + up) < _largest_step(down + [at]):
                 down = up[::-1]
         hx, hy, hz = handover_point(delivery.hand)
-        over = waypoint((hx, hy, TRANSIT_HEIGHT), down[0], carrying)
-        handover = solve((hx, hy, hz), down[0] if over is None else over,
-                         f"the handover pose for {what}", carrying)
+        handover = solve((hx, hy, hz), down[0], f"the handover pose for {what}", carrying)
         # A waypoint a few centimetres from the pose it leads to, on another IK branch,
         # would turn that short move into a swing of several seconds (8 s seen at the
         # handover): solve it from that pose instead, or leave it out.
         high = self._same_branch(arm, high, down[0], (x, y, TRANSIT_HEIGHT), empty)
-        over = self._same_branch(arm, over, handover, (hx, hy, TRANSIT_HEIGHT), carrying)
+        stage, reach = self._reach_line(arm, handover, (hx, hy, hz), carrying)
         # Back to the configuration the arm set off from when that was its ready pose: solved
         # from the handover pose (on the far side of the other arm, another IK branch), the
         # ready pose put the next delivery's first move on a 5 s swing (paper_2x5).
@@ -449,12 +471,39 @@ class DeliveryPlanner:
         path_down = [Step("move", arm, p, back=back, line=k > 0) for k, p in enumerate(vertical)]
         path_down[0] = replace(path_down[0], starts=what)
         up = keep(down[::-1] + [high])
+        # Into the person's side of the desk and out of it only straight along x, from and
+        # to the staging pose in front of the stack: the moves across the desk stay on the
+        # robot's side, out of the hands' way.
         path_up = [Step("move", arm, p, what, FINGERS_HOLD, back=back, line=True) for p in up] + [
-            Step("move", arm, p, what, FINGERS_HOLD, back=back) for p in keep([over, handover])]
-        path_away = [Step("move", arm, p) for p in keep([over, ready if ready is not None else q])]
+            Step("move", arm, p, what, FINGERS_HOLD, back=back, line=k > 0)
+            for k, p in enumerate(keep([stage]) + reach)]
+        path_away = [Step("move", arm, p, line=True) for p in reach[-2::-1] + keep([stage])] + \
+            [Step("move", arm, ready if ready is not None else q)]
+        if arm != hand_side_arm(delivery.hand):
+            # handed over on the far side: the way back crosses where the person's hands go
+            # to place, so it waits until they have (see Step "wait_placed")
+            path_away = [Step("wait_placed", arm, handover, what)] + path_away
         return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
                 Step("offer", arm, handover, what, FINGERS_HOLD, back=back),
                 Step("wait_released", arm, handover, what)] + path_away
+
+    def _reach_line(self, arm: str, handover: np.ndarray, target, clear):
+        """(the staging pose, the points from it to ``handover``): IK points every
+        DESCENT_STEP on the straight line back from the handover pose (at ``target``) to
+        x = STAGE_X, each solved from its neighbour; (None, [handover]) when a point cannot
+        be solved on the same branch."""
+        hx, hy, hz = target
+        points, seed = [handover], handover
+        for x in np.arange(hx - DESCENT_STEP, STAGE_X - 1e-3, -DESCENT_STEP):
+            try:
+                seed = self._planner.solve(arm, top_down((x, hy, hz)), seed, near_seed=True,
+                                           fallback=False, clear=clear).q
+            except UnreachableTarget:
+                return None, [handover]
+            points.append(seed)
+        if len(points) < 2 or _largest_step(points) > BRANCH_JUMP:
+            return None, [handover]
+        return points[-1], points[-2::-1]
 
     def _same_branch(self, arm: str, waypoint: np.ndarray | None, pose: np.ndarray,
                      target, clear=None) -> np.ndarray | None:

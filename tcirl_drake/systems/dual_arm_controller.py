@@ -32,7 +32,9 @@ and hands), the delivery under way is that assistance; otherwise the arms put ba
 they fetched ahead and deliver what the policy now says. Each is kept in ``aheads``.
 
 What the planning noted (deliveries skipped, made, objects put back, moves re-routed or
-not cleared) is added up in the state and read with ``notes(context)``.
+not cleared) is added up in the state and read with ``notes(context)``; for each
+assistance planned, each lane's time at the speed limits (nothing waited for) with
+``fastest(context)``: the robot's share of the step's lower bound.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ LET_GO_DELAY = 0.4
 # margins cover the 20 ms until the next update and the PD's lag behind the reference.
 SLOW_MARGIN = 0.08               # m
 SLOW_SPEED = 0.8 * NEAR_HAND_SPEED
+CLEAR_OF_HANDS = 0.25            # m: an arm that handed over on the far side goes back once
+                                 # the person has placed and no palm is this close to its TCP
 ARMS_CHECK_STEP = 0.02           # s between the instants at which the arms are checked apart
 ARMS_RETRY = 0.1                 # s between checks of a held-back move while the other arm moves
 
@@ -113,6 +117,7 @@ class ControllerState(Immutable):
     ahead_for: tuple[int, ...] | None = None   # the placed-state the lanes fetch ahead for
     ahead: Assistance | None = None
     aheads: tuple[tuple[float, int, bool], ...] = ()   # (t, location, prediction held)
+    fastest: tuple[tuple[float, int, float, float], ...] = ()  # (t, location, left s, right s)
 
 
 def _same(outcome, ahead: Assistance) -> bool:
@@ -199,6 +204,25 @@ class DualArmController(LeafSystem):
         """Each step fetched ahead: (t the placement was seen, its location, whether the
         prediction held)."""
         return self._now(context).aheads
+
+    def fastest(self, context) -> tuple[tuple[float, int, float, float], ...]:
+        """For each assistance planned: (t, its location, the left lane's and the right
+        lane's time), each lane's moves retimed at the speed limits and nothing waited
+        for (neither the other arm nor the slow-down near the person): the robot's share
+        of the step's lower bound."""
+        return self._now(context).fastest
+
+    def _lane_time(self, q: np.ndarray, k: int, steps) -> float:
+        """Arm k's time for ``steps`` from q: its moves as the controller plays them, plus
+        LET_GO_DELAY for each object it hands over."""
+        total, q = 0.0, q.copy()
+        for step in steps:
+            if step.kind == "offer":
+                total += LET_GO_DELAY
+            elif step.kind == "move":
+                total += self._motion(replace(ControllerState(), q=q), k, step).duration
+                q[self._arm_q[k]] = step.q[self._arm_q[k]]
+        return total
 
     def _handling(self, context) -> tuple[str | None, str | None]:
         """The object each arm is fetching, holding or letting go of: the one its gripper
@@ -322,7 +346,10 @@ class DualArmController(LeafSystem):
             if command.placed != s.handled and isinstance(command.outcome, Assistance):
                 planned = self.delivery_planner.plan_assistance(command.outcome, start, t,
                                                                 self._observe(context))
-                s = self._run(replace(s, handled=command.placed), planned)
+                fastest = (t, command.outcome.location) + tuple(
+                    self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
+                s = self._run(replace(s, handled=command.placed, fastest=s.fastest + (fastest,)),
+                              planned)
             elif self._fetch_ahead and command.placed == s.handled and \
                     command.ahead is not None and s.ahead_for is None:
                 planned = self.delivery_planner.plan_assistance(command.ahead, start, t,
@@ -336,7 +363,8 @@ class DualArmController(LeafSystem):
         """Nothing left to do but moves (home): both objects are with the person, and no
         object is being put back."""
         return not s.returning and s.offers == (None, None) and s.held == (None, None) and \
-            all(step.kind == "move" for lane in s.lanes for step in lane.steps[lane.index:])
+            all(step.kind in ("move", "wait_placed") for lane in s.lanes
+                for step in lane.steps[lane.index:])
 
     def _lane_ends(self, s: ControllerState) -> np.ndarray:
         """Where each arm will be when its lane is done."""
@@ -409,12 +437,12 @@ class DualArmController(LeafSystem):
             before = tuple(lane.index for lane in s.lanes) + \
                 tuple(lane.motion is not None for lane in s.lanes)
             for k in range(2):
-                s = self._advance_lane(s, k, t)
+                s = self._advance_lane(s, k, t, context)
             if before == tuple(lane.index for lane in s.lanes) + \
                     tuple(lane.motion is not None for lane in s.lanes):
                 return s
 
-    def _advance_lane(self, s: ControllerState, k: int, t: float) -> ControllerState:
+    def _advance_lane(self, s: ControllerState, k: int, t: float, context) -> ControllerState:
         arm = ARMS[k]
         while not s.lanes[k].done:
             lane = s.lanes[k]
@@ -461,12 +489,31 @@ class DualArmController(LeafSystem):
                 if s.offers[k] is not None:
                     return s
                 lane = replace(lane, index=lane.index + 1)
+            elif step.kind == "wait_placed":
+                if self._placing(s, k, step.object_id, context):
+                    return s
+                lane = replace(lane, index=lane.index + 1)
             elif step.kind == "release":
                 s = replace(s, held=_with(s.held, k, None), fingers=_with(s.fingers, k, FINGERS_OPEN),
                             targets=_with(s.targets, k, None))
                 lane = replace(lane, index=lane.index + 1)
             s = self._set_lane(s, k, lane)
         return s
+
+    def _placing(self, s: ControllerState, k: int, object_id: str, context) -> bool:
+        """The person holds ``object_id`` with nothing more to come from the other arm
+        (so is about to place it), or has placed it and a palm is still within
+        CLEAR_OF_HANDS of arm k's TCP: the way back of an arm that handed over on the far
+        side would cross their hands. (Holding it while the other arm still brings the
+        other object, the person waits where they are, and the arm goes.)"""
+        if object_id in tuple(self._human.Eval(context)):
+            other = s.lanes[1 - k]
+            return s.offers[1 - k] is None and not any(
+                step.kind == "offer" for step in other.steps[other.index:])
+        poses = self._poses.Eval(context)
+        here = self._planner.tcp_pose(s.q, ARMS[k]).translation()
+        return any(np.linalg.norm(poses[b].translation() - here) < CLEAR_OF_HANDS
+                   for b in self._hand_bodies)
 
     def _tuck_other(self, s: ControllerState, k: int) -> ControllerState:
         """Arm k's move is held back by the other arm, which stands where it is, empty, and
