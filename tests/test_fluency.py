@@ -27,3 +27,18 @@ def test_fluency_of_a_scripted_timeline():
     assert fluency.waiting == ((11.0, 12.0), (14.5, 15.0))
     assert fluency.as_json()["total"]["placements"] == 2
     assert "3.0 s a placement" in fluency.text()[0]
+
+
+def test_the_lower_bound_of_each_step_and_the_ratio_to_it():
+    from tcirl_drake.runs.fluency import lower_bound_s
+    assert lower_bound_s(6.1, (4.0, 9.5)) == 9.5      # the slower arm's lane
+    assert lower_bound_s(6.1, (4.0, 5.0)) == 6.1      # the person's own time
+    assert lower_bound_s(6.1) == 6.1                  # nothing planned: the person's
+    person, robot = [1, 0, 1, 1], [0, 1, 1, 0]
+    fluency = measure_fluency([0.0, 1.0, 2.0, 3.0], person, robot, [(2.0, 5), (4.0, 4)], 0.0)
+    bounded = fluency.with_bounds([1.5, 1.7])
+    assert [k.bound_s for k in bounded.steps] == [1.5, 1.7]
+    assert bounded.total.bound_s == pytest.approx(3.2)
+    assert "cycle / bound = 1.25" in bounded.text()[-1]        # 4 s against 3.2 s
+    assert bounded.as_json()["total"]["bound_s"] == pytest.approx(3.2)
+    assert fluency.total.bound_s is None and "bound" not in " ".join(fluency.text())

@@ -151,7 +151,7 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     assert state.placed[:2] == (11, 10)
     parts = dict(state.parts)
     assert all(catalogue[parts[k]].kind.get("colour") == "red" for k in (11, 10))
-    (t, refused, location), = workcell.human.refused
+    (t, refused, location), = workcell.human.refused(workcell.human.GetMyContextFromRoot(workcell.context))
     assert location == 10 and catalogue[refused].kind.get("colour") == "blue"
     # the refused part goes back, and so does a fastener the other arm had fetched for it
     returned = [o for _, o, _ in workcell.arm_notes().returned]

@@ -379,3 +379,34 @@ def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_pr
     # (it is then neither on its slot nor the robot's) before the placement is seen
     policy.GetInputPort("robot_grasp").FixValue(context, (None, ahead.tool.object_id))
     assert policy.GetOutputPort("command").Eval(context).outcome == ahead
+
+
+def test_the_persons_take_and_assemble_time_is_what_their_hands_take(scene):
+    """SimulatedHuman.take_and_assemble_s (the person's share of a step's lower bound) is
+    the time the same person's hands take, in a simulation with fixed inputs, to take a
+    part and a fastener held out still and place both: the same motions, timed alike,
+    but for the wait of up to one update period (20 ms) after each motion."""
+    human = _human(scene, WorkingStyle(), fetch_all=False)
+    part, tool = "part_blue_square_1", "fastener_square_1"
+    held_out = {"right": (0.24, 0.16, 0.15), "left": (0.24, -0.16, 0.15)}   # part right, tool left
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    human.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={
+        part: held_out["right"], tool: held_out["left"]}))
+    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
+    robot = human.GetInputPort("robot_grasp")
+    robot.FixValue(context, (tool, part))
+    t, started, last, steps_begun = 0.0, None, None, 0
+    while t < 30.0:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        started = started if started is not None or not s.steps else t    # decided at t
+        steps_begun += (len(s.steps), s.index) != last
+        last = (len(s.steps), s.index)
+        robot.FixValue(context, tuple(o if o not in s.held else None for o in (tool, part)))
+        if s.placed and human.idle(context):
+            break
+    expected = human.take_and_assemble_s(s.placed[-1], part, tool, held_out)
+    assert s.placed == (9,) and 3.0 < expected < 15.0
+    assert expected - 0.02 <= t - started <= expected + 0.02 * steps_begun

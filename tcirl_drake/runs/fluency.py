@@ -15,11 +15,18 @@ the next) and in total:
   person, ready for the next move, waits for the robot.
 
 Each is in seconds and as a share of the step's time.
+
+Beside them, each step's lower bound (``lower_bound_s``): the longest of the person's own
+take-and-assemble time (from the person's timing model, both objects already held out at
+the handover poses) and each arm's planned lane for that step, retimed at the speed
+limits with nothing waited for. Fetching ahead and both arms moving at once can hide
+everything else, so the ratio of the cycle time to the sum of the bounds says how much
+time is lost beyond what the step physically needs.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -34,6 +41,7 @@ class StepFluency:
     robot_idle_s: float
     concurrent_s: float
     functional_delay_s: float
+    bound_s: float | None = None   # the step's lower bound (see ``lower_bound_s``)
 
     @property
     def cycle_s(self) -> float:
@@ -56,9 +64,16 @@ class Fluency:
         if not self.steps:
             return None
         s = self.steps
+        bounds = [k.bound_s for k in s]
         return StepFluency(-1, s[0].start_s, s[-1].end_s,
                            sum(k.person_idle_s for k in s), sum(k.robot_idle_s for k in s),
-                           sum(k.concurrent_s for k in s), sum(k.functional_delay_s for k in s))
+                           sum(k.concurrent_s for k in s), sum(k.functional_delay_s for k in s),
+                           None if None in bounds else sum(bounds))
+
+    def with_bounds(self, bounds: Sequence[float]) -> "Fluency":
+        """The same figures with each step's lower bound (in step order)."""
+        return Fluency(tuple(replace(k, bound_s=b) for k, b in zip(self.steps, bounds)),
+                       self.waiting)
 
     @property
     def per_placement_s(self) -> float | None:
@@ -82,6 +97,13 @@ class Fluency:
                          f"{k.location}: {k.cycle_s:.1f} / {k.person_idle_s:.1f} / "
                          f"{k.robot_idle_s:.1f} / {k.concurrent_s:.1f} / "
                          f"{k.functional_delay_s:.1f}" for k in self.steps))
+        if total.bound_s:
+            lines.append(
+                f"  lower bound (per step the longest of the person taking both objects from the "
+                f"handover poses and assembling, and each arm's plan at the speed limits, both "
+                f"arms at once): {total.bound_s / n:.1f} s a placement; cycle / bound = "
+                f"{total.cycle_s / total.bound_s:.2f} (per step: " + "; ".join(
+                    f"{k.location}: {k.bound_s:.1f}" for k in self.steps) + ")")
         return lines
 
     def as_json(self) -> dict:
@@ -90,11 +112,18 @@ class Fluency:
                     "cycle_s": round(k.cycle_s, 3), "person_idle_s": round(k.person_idle_s, 3),
                     "robot_idle_s": round(k.robot_idle_s, 3),
                     "concurrent_s": round(k.concurrent_s, 3),
-                    "functional_delay_s": round(k.functional_delay_s, 3)}
+                    "functional_delay_s": round(k.functional_delay_s, 3),
+                    "bound_s": None if k.bound_s is None else round(k.bound_s, 3)}
         total = self.total
         return {"steps": [one(k) for k in self.steps],
                 "total": None if total is None else {**one(total), "location": None,
                                                      "placements": len(self.steps)}}
+
+
+def lower_bound_s(person_s: float, lane_s: Sequence[float] = ()) -> float:
+    """A step's lower bound: the person's take-and-assemble time or the longest arm lane,
+    whichever is longer (the arms work in parallel, and beside the person)."""
+    return max([person_s, *lane_s])
 
 
 def measure_fluency(times: Sequence[float], person_active: Sequence[bool],

@@ -20,7 +20,8 @@ from tcirl_drake.learning.assistance import Assistance, NoAssistance
 from tcirl_drake.learning.demo_log import DemonstrationLog, write_demonstration_log
 from tcirl_drake.learning.model import END, ExtendedTaskModel
 from tcirl_drake.learning.online import belief_changes
-from tcirl_drake.runs.fluency import Fluency, measure_fluency
+from tcirl_drake.runs.fluency import Fluency, StepFluency, lower_bound_s, measure_fluency
+from tcirl_drake.systems.delivery_planner import handover_point
 from tcirl_drake.learning.scripted import same_shape_tool
 from tcirl_drake.viewer.prediction_marker import PredictionMarker
 from tcirl_drake.workcell.scenario import Scenario
@@ -225,8 +226,25 @@ def _fluency(workcell: Workcell, activity: list[tuple[float, bool, bool]],
     if len(events) < max(first, 1) or not activity:
         return None
     times, person, robot = zip(*activity)
-    return measure_fluency(times, person, robot, [(e.t, e.location) for e in events[first:]],
-                           events[first - 1].t if first else 0.0)
+    fluency = measure_fluency(times, person, robot, [(e.t, e.location) for e in events[first:]],
+                              events[first - 1].t if first else 0.0)
+    return fluency.with_bounds([_step_bound(workcell, k) for k in fluency.steps])
+
+
+def _step_bound(workcell: Workcell, step: StepFluency) -> float:
+    """The step's lower bound (fluency.lower_bound_s): the person taking the part and
+    fastener placed at the step's location from the handover poses and assembling them,
+    beside each arm's lane of the last assistance planned for that location before the
+    placement (none when the person fetched their own)."""
+    task = workcell.task_state()
+    tool = dict(task.tools).get(step.location)
+    part = dict(task.parts).get(step.location)
+    human = workcell.human
+    person = human.take_and_assemble_s(step.location, part, tool, {
+        hand: handover_point(hand) for hand in ("left", "right")}) if part and tool else 0.0
+    lanes = [lanes for t, location, *lanes in workcell.arm_fastest()
+             if location == step.location and t < step.end_s]
+    return lower_bound_s(person, lanes[-1] if lanes else ())
 
 
 def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,

@@ -76,6 +76,9 @@ class HumanState(Immutable):
     goal: int | None = None               # the location being worked on
     seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects: (last position, still since)
     waiting_since: float | None = None         # holding one object, waiting for the other
+    mistakes: tuple[tuple[float, int], ...] = ()              # (t, location) wrong part placed
+    deviations: tuple[tuple[float, int, int], ...] = ()       # (t, style's location, chosen)
+    refused: tuple[tuple[float, str, int], ...] = ()          # (t, object, location)
 
 
 class SimulatedHuman(LeafSystem):
@@ -97,9 +100,6 @@ class SimulatedHuman(LeafSystem):
         self._fetch_all, self._first = fetch_all, human_first
         self._variety = variety       # shifts which fitting kind is taken (e.g. per demonstration)
         self._error_rate, self._deviation_rate, self._seed = error_rate, deviation_rate, seed
-        self.mistakes: list[tuple[float, int]] = []          # (t, location) wrong part placed
-        self.deviations: list[tuple[float, int, int]] = []   # (t, style's location, chosen)
-        self.refused: list[tuple[float, str, int]] = []      # (t, object, location)
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._robot = self.DeclareAbstractInputPort("robot_grasp", AbstractValue.Make((None, None)))
         self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
@@ -130,6 +130,10 @@ class SimulatedHuman(LeafSystem):
         if s.goal is not None:
             words += f", working on location {self._grid.label(s.goal)}"
         return words
+
+    def refused(self, context) -> tuple[tuple[float, str, int], ...]:
+        """Each part refused: (t, the part, the location the person wanted it for)."""
+        return context.get_abstract_state(self._state).get_value().refused
 
     def placed_by_me(self, context) -> tuple[int, ...]:
         return context.get_abstract_state(self._state).get_value().placed
@@ -233,16 +237,16 @@ class SimulatedHuman(LeafSystem):
         turn = len(placed)
         if self._fetch_all or turn < self._first:
             wrong = self._fetch_all and self._draw(0, turn).random() < self._error_rate
-            if wrong and (t, location) not in self.mistakes[-1:]:
-                self.mistakes.append((t, location))
+            if wrong and (t, location) not in s.mistakes[-1:]:
+                s = replace(s, mistakes=s.mistakes + ((t, location),))
             return self._fetch_both(s, poses, location, turn, wrong)
         others = [a for a in range(self._grid.n) if a not in placed and a != location]
         draw = self._draw(1, turn)
         if others and draw.random() < self._deviation_rate:
             # Work somewhere else this time, with a part and fastener of one's own.
             chosen = others[draw.integers(len(others))]
-            if not self.deviations or self.deviations[-1][1:] != (location, chosen):
-                self.deviations.append((t, location, chosen))
+            if not s.deviations or s.deviations[-1][1:] != (location, chosen):
+                s = replace(s, deviations=s.deviations + ((t, location, chosen),))
             return self._fetch_both(s, poses, chosen, turn)
         offer, seen = self._offered(poses, context, dict(s.seen), t)
         s = replace(s, seen=tuple(seen.items()))
@@ -256,14 +260,34 @@ class SimulatedHuman(LeafSystem):
             return s
         if info.is_part and not self._rules.allows(self._grid, location, info.kind):
             # Not what this person wants here: leave it in the gripper and fetch their own.
-            if not any(r[1] == object_id for r in self.refused):
-                self.refused.append((t, object_id, location))
+            if not any(r[1] == object_id for r in s.refused):
+                s = replace(s, refused=s.refused + ((t, object_id, location),))
             return self._fetch_both(s, poses, location, len(placed))
+        return replace(s, steps=tuple(self._taking(hand, object_id, position)), index=0,
+                       goal=location)
+
+    def _taking(self, hand: str, object_id: str, position) -> list[HumanStep]:
+        """Taking an object held out at ``position``: in front of it, to it, grasp, back."""
         palm = self._palm_for(position)
         approach = palm + [0.12, 0, 0]
-        steps = [HumanStep("move", hand, approach), HumanStep("move", hand, palm),
-                 HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, approach)]
-        return replace(s, steps=tuple(steps), index=0, goal=location)
+        return [HumanStep("move", hand, approach), HumanStep("move", hand, palm),
+                HumanStep("grasp", hand, object_id=object_id), HumanStep("move", hand, approach)]
+
+    def take_and_assemble_s(self, location: int, part: str, tool: str, held_out) -> float:
+        """How long this person's hands take, from home and back, to take ``part`` and
+        ``tool`` held out at ``held_out`` (hand -> position) and place both at
+        ``location``: the same motions, timed the same way, as in a run (the person's
+        share of a step's lower bound)."""
+        steps = (self._taking(self.part_hand, part, held_out[self.part_hand])
+                 + self._taking(self.tool_hand, tool, held_out[self.tool_hand])
+                 + self._placing(location, part, tool) + self._home())
+        q, total = self._home_q.copy(), 0.0
+        for step in steps:
+            for leg in self._legs(q, step) if step.kind == "move" else ():
+                target = self._q_for(q, leg.hand, leg.target)
+                total += self._motion(q, target, leg, 0.0).duration
+                q = target
+        return total
 
     def _fetch_both(self, s: HumanState, poses, location: int, turn: int,
                     wrong: bool = False) -> HumanState:
@@ -326,27 +350,31 @@ class SimulatedHuman(LeafSystem):
         return (np.linalg.norm(step.target[:2] - start[:2]) > TRAVEL_FROM
                 and min(start[2], step.target[2]) < TRAVEL_HEIGHT - 1e-6)
 
-    def _expand_travel(self, s: HumanState, step: HumanStep) -> HumanState:
-        start = self._palm(s.q, step.hand)
+    def _legs(self, q: np.ndarray, step: HumanStep) -> tuple[HumanStep, ...]:
+        """A move as the hand makes it from q: a long one rises to TRAVEL_HEIGHT, crosses
+        and comes down."""
+        if not self._needs_travel(q, step):
+            return (step,)
+        start = self._palm(q, step.hand)
         up = np.array([start[0], start[1], TRAVEL_HEIGHT])
         over = np.array([step.target[0], step.target[1], TRAVEL_HEIGHT])
-        legs = tuple(HumanStep("move", step.hand, p, step.object_id) for p in (up, over)) + (step,)
-        steps = s.steps[:s.index] + legs + s.steps[s.index + 1:]
-        return replace(s, steps=steps)
+        return tuple(HumanStep("move", step.hand, p, step.object_id) for p in (up, over)) + (step,)
+
+    @staticmethod
+    def _motion(q: np.ndarray, target: np.ndarray, step: HumanStep, t: float) -> Motion:
+        return Motion.timed(q, target, t, np.full(6, step.speed or HAND_SPEED), speed_fraction=1.0)
 
     def _advance(self, s: HumanState, t: float) -> HumanState:
         while s.index < len(s.steps):
             step = s.steps[s.index]
             k = HANDS.index(step.hand)
             if step.kind == "move":
-                if s.motion is None and self._needs_travel(s.q, step):
-                    s = self._expand_travel(s, step)
-                    step = s.steps[s.index]
                 if s.motion is None:
-                    target = self._q_for(s.q, step.hand, step.target)
-                    s = replace(s, motion=Motion.timed(s.q, target, t,
-                                                       np.full(6, step.speed or HAND_SPEED),
-                                                       speed_fraction=1.0))
+                    legs = self._legs(s.q, step)
+                    s = replace(s, steps=s.steps[:s.index] + legs + s.steps[s.index + 1:])
+                    step = legs[0]
+                    s = replace(s, motion=self._motion(s.q, self._q_for(s.q, step.hand, step.target),
+                                                       step, t))
                 if t < s.motion.t1:
                     return s
                 s = replace(s, q=s.motion.q1.copy(), motion=None, index=s.index + 1)

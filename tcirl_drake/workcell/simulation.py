@@ -73,6 +73,11 @@ class Workcell:
         """Each step fetched ahead: (t, location, whether the prediction held)."""
         return self.controller.aheads(self.controller.GetMyContextFromRoot(self.context))
 
+    def arm_fastest(self) -> tuple:
+        """Each assistance planned: (t, location, the left lane's and the right lane's
+        time at the speed limits, nothing waited for)."""
+        return self.controller.fastest(self.controller.GetMyContextFromRoot(self.context))
+
     def task_state(self):
         return self.estimator.GetOutputPort("task_state").Eval(
             self.estimator.GetMyContextFromRoot(self.context))
