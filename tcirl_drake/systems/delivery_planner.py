@@ -350,9 +350,9 @@ class DeliveryPlanner:
     def _candidates(self, delivery: Delivery, q: np.ndarray, only: bool = False):
         """(arm, steps before its poses, the configuration they start from), in the order
         tried: the chosen arm, then with the other arm first tucked back into its home
-        pose, then the other arm, alone and with the chosen one tucked (an arm at its ready point can block the outer stack
-        column beside it: seen in the Table III runs, the left arm could not get above
-        (0.01, 0.165) m past the right)."""
+        pose, then the other arm, alone and with the chosen one tucked (an arm at its ready
+        point can block the outer stack column beside it: seen in the Table III runs, the
+        left arm could not get above (0.01, 0.165) m past the right)."""
         for arm in (delivery.arm, other_arm(delivery.arm)):
             yield arm, [], q
             if only:               # that arm, without moving the other
