@@ -65,8 +65,9 @@ LET_GO_DELAY = 0.4
 # margins cover the 20 ms until the next update and the PD's lag behind the reference.
 SLOW_MARGIN = 0.08               # m
 SLOW_SPEED = 0.8 * NEAR_HAND_SPEED
-CLEAR_OF_HANDS = 0.25            # m: an arm that handed over on the far side goes back once
-                                 # the person has placed and no palm is this close to its TCP
+CLEAR_OF_HANDS = NEAR_HAND       # m: an arm that handed over on the far side goes back once
+                                 # the person has placed and no palm is this close to its TCP,
+PLACED_WAIT = 6.0                # s: or after this long (a palm resting near it, say)
 ARMS_CHECK_STEP = 0.02           # s between the instants at which the arms are checked apart
 ARMS_RETRY = 0.1                 # s between checks of a held-back move while the other arm moves
 
@@ -490,9 +491,10 @@ class DualArmController(LeafSystem):
                     return s
                 lane = replace(lane, index=lane.index + 1)
             elif step.kind == "wait_placed":
-                if self._placing(s, k, step.object_id, context):
-                    return s
-                lane = replace(lane, index=lane.index + 1)
+                since = t if lane.blocked_since is None else lane.blocked_since
+                if t - since < PLACED_WAIT and self._placing(s, k, step.object_id, context):
+                    return self._set_lane(s, k, replace(lane, blocked_since=since))
+                lane = replace(lane, index=lane.index + 1, blocked_since=None)
             elif step.kind == "release":
                 s = replace(s, held=_with(s.held, k, None), fingers=_with(s.fingers, k, FINGERS_OPEN),
                             targets=_with(s.targets, k, None))
