@@ -221,7 +221,7 @@ class DualArmController(LeafSystem):
             if step.kind == "offer":
                 total += LET_GO_DELAY
             elif step.kind == "move":
-                total += self._motion(replace(ControllerState(), q=q), k, step).duration
+                total += self._motion(q, k, step).duration
                 q[self._arm_q[k]] = step.q[self._arm_q[k]]
         return total
 
@@ -253,7 +253,8 @@ class DualArmController(LeafSystem):
             elif lane.step is not None:
                 words.append(f"the {arm} arm at a '{lane.step.kind}' step"
                              + (f" holding {held}" if held else "")
-                             + (" (waiting for the other arm)" if lane.blocked_since is not None
+                             + (" (waiting for the other arm)" if lane.step.kind == "move"
+                                and lane.blocked_since is not None
                                 else ""))
         return "; ".join(words) or "both arms idle"
 
@@ -459,7 +460,7 @@ class DualArmController(LeafSystem):
                     if lane.retry and (t < lane.retry[0] or (
                             other.motion is None and lane.retry[1] == situation)):
                         return s          # refused, and nothing has changed since
-                    motion = self._motion(s, k, step)
+                    motion = self._motion(s.q, k, step)
                     if not self._apart(s, k, motion, step):
                         s = self._set_lane(s, k, replace(
                             lane, blocked_since=t if lane.blocked_since is None else lane.blocked_since,
@@ -553,13 +554,13 @@ class DualArmController(LeafSystem):
     def _set_lane(s: ControllerState, k: int, lane: Lane) -> ControllerState:
         return replace(s, lanes=_with(s.lanes, k, lane))
 
-    def _motion(self, s: ControllerState, k: int, step: Step) -> ArmMotion:
-        """Arm k's move of ``step`` from where it is: only its own joints change."""
+    def _motion(self, q: np.ndarray, k: int, step: Step) -> ArmMotion:
+        """Arm k's move of ``step`` from q: only its own joints change."""
         def own(target):
-            q = s.q.copy()
-            q[self._arm_q[k]] = target[self._arm_q[k]]
-            return q
-        return self._retimer.motion(s.q, own(step.q), via=tuple(own(p) for p in step.via),
+            out = q.copy()
+            out[self._arm_q[k]] = target[self._arm_q[k]]
+            return out
+        return self._retimer.motion(q, own(step.q), via=tuple(own(p) for p in step.via),
                                     smooth=step.line)
 
     def _apart(self, s: ControllerState, k: int, motion: ArmMotion, step: Step) -> bool:
