@@ -12,7 +12,7 @@ from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_stat
 from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
 from tcirl_drake.systems.delivery_planner import DeliveryPlanner, handover_point, ready_point
 from tcirl_drake.systems.dual_arm_controller import DualArmController, Lane
-from tcirl_drake.systems.planning_model import MIN_CLEARANCE, PlanningModel
+from tcirl_drake.systems.planning_model import MIN_CLEARANCE, Clearance, PlanningModel
 from tcirl_drake.systems.scene import SceneIndex
 
 PAPER_4X3 = "scenarios/paper_4x3.yaml"
@@ -191,6 +191,39 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
     planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
     assert planned.steps
     assert planned.notes.plans[0][1:3] == ("fastener_hex_2", "left")
+
+
+class _LeftArmInTheWay(PlanningModel):
+    """The workcell as it is, except that every move of the right arm carrying anything
+    comes 0 mm from the left arm, wherever the left arm is (tucked or not)."""
+
+    def along(self, q0, q1, arm, held=None, ignore=frozenset(), allowance=None, measure=True):
+        if arm == "right" and held is not None and not np.array_equal(q0, q1):
+            return Clearance(0.0, "the left arm", 0.0)
+        return super().along(q0, q1, arm, held, ignore, allowance, measure)
+
+
+def test_a_delivery_the_other_arm_blocks_is_never_planned_through_it(station, at_ready):
+    """The controller holds back every move that would bring the arms within MIN_CLEARANCE,
+    so a plan with such a move would wait for ever (a Table III run stalled so): the
+    planner takes the other arm instead, or skips the delivery."""
+    scene = SceneIndex.of(station.plant, station.stock)
+    checker = _LeftArmInTheWay(station.directives, station.stock,
+                               {o: grasp_offset("robot_left", info) for o, info in scene.objects.items()},
+                               scene.object_bodies)
+    checker.observe(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    deliveries = DeliveryPlanner(ArmPlanner(YUMI_POSE, model=checker),
+                                 {"fastener_hex_3": GRASP_TCP_HEIGHT}, clearance=checker)
+    kind = next(i.kind for i in station.stock if i.id == "fastener_hex_3")
+    # on the right arm's half, for the person's left hand: the right arm's delivery
+    fastener = Delivery("fastener_hex_3", kind, "right", 0.0, "left", _slot(station, "fastener_hex_3"))
+    planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
+    assert all(arm == "left" for _, _, arm, _ in planned.notes.plans), planned.notes.plans
+    assert all(step.arm == "left" for step in planned.steps if step.object_id)
+    assert not any(n.near.endswith(" arm") for n in planned.notes.tight)
+    failures = [reason for _, _, reason in planned.notes.failures]
+    assert planned.notes.plans or any("0 mm from the left arm" in r for r in failures)
 
 
 def test_objects_seen_off_the_desk_are_reported_as_held(station):

@@ -151,9 +151,15 @@ class ClearedPlan:
     def _pushes(self) -> list[PathNote]:
         """Uncleared moves near an object other than the target. What this guards against
         is knocking objects off the stack: the target is about to be grasped (a push on
-        it ends in the gripper), and the other arm is tucked away by ``_cleared`` when
-        it can be."""
+        it ends in the gripper). (Moves near the other arm are ``blocked``.)"""
         return [n for n in self.tight if n.near != self.target and not n.near.endswith(" arm")]
+
+    @property
+    def blocked(self) -> list[PathNote]:
+        """Uncleared moves near the other arm, even with it tucked away by ``_cleared``: the
+        controller, which keeps the arms MIN_CLEARANCE apart at every instant, would hold
+        such a move back for ever."""
+        return [n for n in self.tight if n.near.endswith(" arm")]
 
     @property
     def worst(self) -> float:
@@ -195,6 +201,10 @@ class DeliveryPlan:
     @property
     def tight(self) -> list[PathNote]:
         return self.fetch.tight + self.away.tight
+
+    @property
+    def blocked(self) -> list[PathNote]:
+        return self.fetch.blocked + self.away.blocked
 
     @property
     def worst(self) -> float:
@@ -369,7 +379,9 @@ class DeliveryPlanner:
         least close is, unless it would still push into an object by more than MAX_PUSH:
         then the delivery is skipped and reported in ``failures``, for an arm that sweeps
         through the stack knocks objects off it, and one that wedges can make the plant
-        state non-finite (two Table III runs ended so). None when nothing is planned."""
+        state non-finite (two Table III runs ended so). A candidate with a move that cannot
+        keep clear of the other arm (``blocked``) is never taken: the controller would hold
+        it back for ever (a Table III run stalled so). None when nothing is planned."""
         reasons, best = [], None
         for arm, before, start in self._candidates(delivery, q, only):
             tucked = f" (with the {other_arm(arm)} arm tucked back)" if before else ""
@@ -384,6 +396,11 @@ class DeliveryPlanner:
                                  delivery.object_id, t)
             fetch.steps, away.steps = smoothed(fetch.steps), smoothed(away.steps)
             plan = DeliveryPlan(arm, delivery, fetch, away)
+            if plan.blocked:
+                near = min(plan.blocked, key=lambda n: n.distance)
+                reasons.append(f"the {arm} arm{tucked} would pass {1e3 * near.distance:.0f} mm "
+                               f"from {near.near}")
+                continue
             if best is None or plan.worst > best.worst:
                 best = plan
             if plan.worst >= MIN_CLEARANCE:
