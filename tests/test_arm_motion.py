@@ -266,3 +266,50 @@ def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
             beyond = points[:, 0] > STAGE_X + 0.015
             assert np.all(np.abs(points[beyond, 1] - hy) < 0.02), (arm, step)
             at = np.where(own, step.q, at)
+
+
+def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
+    """paper_4x3's red part (on the right arm's half) goes to the person's right hand by
+    the left arm, with the right arm tucked away; its fastener, on the right arm's own
+    half, goes by the right arm, which sets off as soon as the left arm has carried the
+    part out of the stack, not once it is home (the person waited for the fastener). And
+    the left arm sets off while the right arm tucks, not once it has."""
+    from dataclasses import replace
+    from tcirl_drake.learning.assistance import Assistance, Delivery
+    controller = delivery_controller(station, seed=0)
+    deliveries = controller.delivery_planner
+    deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    stock = {i.id: i for i in station.stock}
+    p = controller.planner
+    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
+    for arm in ("left", "right"):
+        q = p.solve(arm, top_down(ready_point(arm)), q).q
+    part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
+                  for o, hand in (("part_red_hex_1", "right"), ("fastener_hex_2", "left")))
+    planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
+    assert {(o, a) for _, o, a, _ in planned.notes.plans} == {("part_red_hex_1", "left"),
+                                                              ("fastener_hex_2", "right")}
+    s = ControllerState(lanes=tuple(Lane(lane) for lane in planned.lanes), q=q)
+    context = controller.CreateDefaultContext()
+    controller.GetInputPort("human_holds").FixValue(context, (None, None))
+    t, set_off, left_home, left_set_off, tucked = 0.0, None, None, None, None
+    fetching = next(i for i, step in enumerate(planned.lanes[1]) if step.starts == "fastener_hex_2")
+    assert planned.lanes[1][0].kind == "move" and fetching > 1      # the tuck, first
+    while t < 30.0 and not all(lane.done for lane in s.lanes):
+        s = controller._advance(s, t, context)
+        if left_set_off is None and s.lanes[0].motion is not None:
+            left_set_off = t
+        if tucked is None and s.lanes[1].index >= 1:
+            tucked = t
+        if set_off is None and s.lanes[1].index >= fetching and s.lanes[1].motion is not None:
+            set_off = t
+        if left_home is None and s.lanes[0].done:
+            left_home = t
+        controller.GetInputPort("human_holds").FixValue(context, tuple(
+            (o.object_id if o is not None else None) for o in s.offers))    # the person takes it
+        t = round(t + 0.02, 6)
+        s = replace(s, lanes=tuple(replace(lane, progress=lane.progress + 0.02) for lane in s.lanes))
+    assert all(lane.done for lane in s.lanes), s.lanes
+    assert set_off is not None and left_home is not None and set_off < left_home - 1.0
+    assert left_set_off < tucked

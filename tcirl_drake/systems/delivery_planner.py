@@ -327,7 +327,9 @@ class DeliveryPlanner:
         desk, not at the handover poses. Both arms at once when neither plan needs the
         other arm moved out of its way (the controller keeps the arms apart on one time
         base) and each object lies on its arm's half of the stack (else one arm would pick
-        from under the other); otherwise the deliveries follow each other, the part first."""
+        from under the other); otherwise the deliveries follow each other, the part first,
+        the second arm setting off as soon as the first has left the stack when it can
+        (``_second_sets_off_early``)."""
         notes = _Notes()
         elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
         tool_elsewhere = elsewhere | {assistance.part.object_id}
@@ -353,9 +355,48 @@ class DeliveryPlanner:
         tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
                                    tool_elsewhere, t, notes)
         plans = [p for p in (part, tool) if p is not None]
-        return Planned(in_turn([step for plan in plans for step in plan.steps]),
+        lanes = in_turn([step for plan in plans for step in plan.steps])
+        if part and tool and part.arm != tool.arm and tool.alone and \
+                _on_its_side(replace(tool_delivery, arm=tool.arm)):
+            lanes = self._second_sets_off_early(lanes, part.arm)
+        return Planned(self._setting_off_with_tucks(lanes),
                        notes.frozen(detours=[n for p in plans for n in p.detours],
                                     tight=[n for p in plans for n in p.tight]))
+
+    def _setting_off_with_tucks(self, lanes):
+        """``lanes`` with an arm that waits for the other to tuck out of its way setting
+        off as the other starts tucking: the controller holds each of its moves back
+        until it keeps clear of the tucking arm where that arm is at each instant, and the
+        plan has it clear of the arm once tucked."""
+        out = [list(lane) for lane in lanes]
+        for k, lane in enumerate(lanes):
+            other = lanes[1 - k]
+            for i, step in enumerate(lane):
+                j = step.until - 1
+                if step.kind == "after" and 0 <= j < len(other) and other[j].kind == "move" \
+                        and other[j].fingers == FINGERS_CLOSED and self._at_sync(other[j].q, other[j].arm):
+                    out[k][i] = replace(step, until=j)
+        return tuple(tuple(lane) for lane in out)
+
+    def _second_sets_off_early(self, lanes, first_arm: str):
+        """``lanes`` (in turn: the first arm's delivery, then the other's) with the second
+        arm setting off once the first has left the stack with its object (its TCP at the
+        staging line, x >= STAGE_X), rather than once it is home. For an object on the
+        second arm's own half that asks nothing of the first arm, what the first still has
+        to do (hold out, go home over its own half) is out of the second's way; where the
+        two would meet all the same, the controller's run-time check holds a move back."""
+        k = ARMS.index(first_arm)
+        first, second = lanes[k], lanes[1 - k]
+        grasp = next((i for i, step in enumerate(first) if step.kind == "grasp"), None)
+        left_stack = grasp is not None and next(
+            (i for i, step in enumerate(first) if i > grasp and step.kind == "move" and
+             self._planner.tcp_pose(step.q, first_arm).translation()[0] >= STAGE_X - 0.01), None)
+        waits = [i for i, step in enumerate(second) if step.kind == "after"]
+        if not left_stack or not waits or second[waits[-1]].until != len(first):
+            return lanes
+        second = second[:waits[-1]] + (replace(second[waits[-1]], until=left_stack + 1),) + \
+            second[waits[-1] + 1:]
+        return (first, second) if k == 0 else (second, first)
 
     def _candidates(self, delivery: Delivery, q: np.ndarray, only: bool = False):
         """(arm, steps before its poses, the configuration they start from), in the order
