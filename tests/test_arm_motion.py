@@ -156,9 +156,9 @@ def test_a_move_into_the_other_arms_way_waits_until_it_has_gone(controller, pose
 
 
 def test_two_arms_that_block_each_other_do_not_wait_for_ever(station):
-    """Each arm picking from the other's side of the stack (paper_4x3's blue part by the
-    left arm, its square fastener by the right): from their ready poses, over the outer
-    columns, each arm's way down goes under the other. One tucks back into its home pose
+    """Each arm picking from the other's side of the stack (paper_4x3's blue hex part by
+    the left arm, a square fastener by the right, each 0.11 m into the other's half): from
+    their ready poses each arm's way down goes under the other. One tucks back into its home pose
     and returns once the other has gone by, and both reach their handover poses (the
     person taking each object held out)."""
     from dataclasses import replace
@@ -177,8 +177,8 @@ def test_two_arms_that_block_each_other_do_not_wait_for_ever(station):
     poses = station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context()))
     lanes = [deliveries.plan_delivery(delivery(object_id, arm, hand), q, poses)
-             for object_id, arm, hand in (("part_blue_square_1", "left", "right"),
-                                          ("fastener_square_3", "right", "left"))]
+             for object_id, arm, hand in (("part_blue_hex_1", "left", "right"),
+                                          ("fastener_square_1", "right", "left"))]
     assert [plan.arm for plan in lanes] == ["left", "right"] and all(plan.alone for plan in lanes)
     s = ControllerState(lanes=(Lane(tuple(lanes[0].steps)), Lane(tuple(lanes[1].steps))), q=q)
     context = controller.CreateDefaultContext()
@@ -313,3 +313,49 @@ def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
     assert all(lane.done for lane in s.lanes), s.lanes
     assert set_off is not None and left_home is not None and set_off < left_home - 1.0
     assert left_set_off < tucked
+
+
+def test_an_object_its_hands_arm_cannot_reach_is_held_out_in_the_middle_by_the_other(station):
+    """fastener_crisscross_5, at the left end of paper_4x3's stack, for the person's left
+    hand: the right arm cannot reach it, so the left arm brings it, and holds it out in
+    the middle of the desk. In front of the left hand the pose is on another IK branch,
+    and the swing there carried the wrist to x = 0.34 m, through the hand waiting with the
+    part (a Table III run). No elbow, wrist or gripper goes beyond PERSON_SIDE_X but on
+    the straight line into a handover pose."""
+    from tcirl_drake.learning.assistance import Assistance, Delivery
+    from tcirl_drake.systems.delivery_planner import PERSON_SIDE_X, STAGE_X
+    controller = delivery_controller(station, seed=0)
+    deliveries = controller.delivery_planner
+    deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    stock = {i.id: i for i in station.stock}
+    p = controller.planner
+    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
+    for arm in ("left", "right"):
+        q = p.solve(arm, top_down(ready_point(arm)), q).q
+    part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
+                  for o, hand in (("part_red_crisscross_2", "right"), ("fastener_crisscross_5", "left")))
+    planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
+    assert planned.notes.failures == ()
+    assert ("fastener_crisscross_5", "left") in {(o, a) for _, o, a, _ in planned.notes.plans}
+    offer = next(step for step in planned.lanes[0] if step.kind == "offer"
+                 and step.object_id == "fastener_crisscross_5")
+    assert p.tcp_pose(offer.q, "left").translation() == pytest.approx(
+        handover_point("left", "left"), abs=0.005)
+    assert abs(handover_point("left", "left")[1]) < abs(handover_point("left")[1]) - 0.1
+    lines = {handover_point("right")[1], handover_point("left", "left")[1]}
+    at = q.copy()
+    own = np.isin(np.arange(18), p.arm_indices("left"))
+    for step in planned.lanes[0]:
+        if step.kind != "move":
+            continue
+        motion = controller._retimer.motion(at, np.where(own, step.q, at), via=tuple(
+            np.where(own, v, at) for v in step.via), smooth=step.line)
+        for tau in np.linspace(0.0, motion.duration, 60):
+            x = motion.sample_at(tau)[0]
+            tcp = p.tcp_pose(x, "left").translation()
+            if tcp[0] > STAGE_X + 0.015:
+                assert min(abs(tcp[1] - y) for y in lines) < 0.02, (step, tcp)
+            elif not step.line:
+                assert p.farthest_forward(x, "left") <= PERSON_SIDE_X + 0.01, step
+        at = np.where(own, step.q, at)

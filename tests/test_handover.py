@@ -33,8 +33,8 @@ def _delivery(stock, object_id, arm, hand):
 def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     stock = {i.id: i for i in scenario.workcell.stack_placement().stock(scenario.workcell.catalogue())}
     command = PolicyCommand((), 11, Assistance(
-        11, _delivery(stock, "part_blue_square_1", "right", "right"),
-        _delivery(stock, "fastener_square_1", "left", "left")))
+        11, _delivery(stock, "part_blue_hex_1", "right", "right"),
+        _delivery(stock, "fastener_hex_3", "left", "left")))
     workcell = build_workcell(scenario, GRID, scenario.teaching.human, fixed_command=command,
                               human_first=0)
 
@@ -57,8 +57,8 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     # (what the safety monitor lets that gripper touch).
     # (each by the arm on its receiving hand's side, not the policy's nearer arm)
     assert [(o, a) for _, o, a, _ in workcell.arm_notes().plans] == [
-        ("part_blue_square_1", "left"), ("fastener_square_1", "right")]
-    for k, object_id in enumerate(("part_blue_square_1", "fastener_square_1")):
+        ("part_blue_hex_1", "left"), ("fastener_hex_3", "right")]
+    for k, object_id in enumerate(("part_blue_hex_1", "fastener_hex_3")):
         seen = []
         for handling, grasp in ports:
             if (handling[k], grasp[k]) != (seen[-1] if seen else (None, None)):
@@ -73,15 +73,15 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     context = plant.GetMyContextFromRoot(workcell.context)
     cell = np.array(scenario.workcell.grid_placement().cell_centre(GRID, 11))
     half = scenario.workcell.cell_size / 2
-    part = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies["part_blue_square_1"]).translation()
-    tool = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies["fastener_square_1"]).translation()
+    part = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies["part_blue_hex_1"]).translation()
+    tool = plant.EvalBodyPoseInWorld(context, workcell.station.object_bodies["fastener_hex_3"]).translation()
     assert np.all(np.abs(part[:2] - cell[:2]) < half) and part[2] < 0.02
     assert np.linalg.norm(tool[:2] - part[:2]) < 0.01 and tool[2] > part[2] + 0.015
     # Each object went from its arm to the hand the person uses for it.
     assert [(o, g) for _, o, g in workcell.handovers] == [
-        ("part_blue_square_1", "human_right"), ("fastener_square_1", "human_left")]
+        ("part_blue_hex_1", "human_right"), ("fastener_hex_3", "human_left")]
     assert workcell.held == set()
-    assert workcell.task_state().tools == ((11, "fastener_square_1"),)
+    assert workcell.task_state().tools == ((11, "fastener_hex_3"),)
 
 
 def test_both_arms_fetch_at_once(scenario):
@@ -140,9 +140,8 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
         RuleConfig({"colour": "blue"}, "upper_half"), RuleConfig({"colour": "red"}, "lower_half")])
     workcell = build_workcell(scenario, GRID, contrary, model=model, human_first=1)
 
-    def done(w):
-        h = w.human.GetMyContextFromRoot(w.context)
-        return len(w.task_state().placed) >= 2 and w.human.idle(h) and w.arm_notes().returned \
+    def done(w):      # the first object put back, and let go of
+        return len(w.task_state().placed) >= 2 and w.arm_notes().returned \
             and not any(g.startswith("robot") for g, _ in w.held)
 
     timing = run(workcell, done, max_time=120.0)
@@ -153,7 +152,7 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     assert all(catalogue[parts[k]].kind.get("colour") == "red" for k in (11, 10))
     (t, refused, location), = workcell.human.refused(workcell.human.GetMyContextFromRoot(workcell.context))
     assert location == 10 and catalogue[refused].kind.get("colour") == "blue"
-    # the refused part goes back, and so does a fastener the other arm had fetched for it
+    # the refused part goes back, and so does any fastener fetched for it
     returned = [o for _, o, _ in workcell.arm_notes().returned]
     assert returned[0] == refused and all(not catalogue[o].is_part for o in returned[1:])
     plant = workcell.station.plant

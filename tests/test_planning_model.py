@@ -299,7 +299,7 @@ def test_the_moves_into_and_out_of_the_handover_pose_stay_on_its_ik_branch(stati
     offer = next(k for k, s in enumerate(steps) if s.kind == "offer")
     held_out = steps[offer].q
     at = planner.tcp_pose(held_out, arm).translation()
-    assert at == pytest.approx(handover_point(hand), abs=0.005)
+    assert at == pytest.approx(handover_point(hand, arm), abs=0.005)
     joints = planner.arm_indices(arm)
     for step in steps[offer - 2:offer + 3]:
         if step.kind == "move" and np.linalg.norm(planner.tcp_pose(step.q, arm).translation() - at) < 0.03:

@@ -149,10 +149,12 @@ def test_a_target_only_the_other_arm_reaches_is_delivered_by_it():
     from tcirl_drake.systems.delivery_planner import DeliveryPlanner
     scenario = load_scenario(PAPER_4X3)
     station = build_station(scenario)
-    deliveries = DeliveryPlanner(ArmPlanner(YUMI_POSE, seeds=4), {"part_red_hex_1": GRASP_TCP_HEIGHT})
+    planner = ArmPlanner(YUMI_POSE, seeds=4)
+    deliveries = DeliveryPlanner(planner, {"part_red_hex_1": GRASP_TCP_HEIGHT})
     kind = next(i.kind for i in station.stock if i.id == "part_red_hex_1")
     far_left = Delivery("part_red_hex_1", kind, "right", 0.0, "right", (0.0, 0.40, 0.0))
-    planned = deliveries.plan_assistance(Assistance(0, far_left, far_left), np.zeros(18), 0.0)
+    sync = planner.with_arm_at_sync(planner.with_arm_at_sync(np.zeros(18), "left"), "right")
+    planned = deliveries.plan_assistance(Assistance(0, far_left, far_left), sync, 0.0)
     assert planned.steps and {s.arm for s in planned.steps} == {"left"}
     assert planned.notes.failures == ()
     assert [(o, a) for _, o, a, _ in planned.notes.plans] == [("part_red_hex_1", "left")] * 2

@@ -240,8 +240,10 @@ def _step_bound(workcell: Workcell, step: StepFluency) -> float:
     tool = dict(task.tools).get(step.location)
     part = dict(task.parts).get(step.location)
     human = workcell.human
+    by = {o: arm for t, o, arm, _ in workcell.arm_notes().plans if t < step.end_s}
     person = human.take_and_assemble_s(step.location, part, tool, {
-        hand: handover_point(hand) for hand in ("left", "right")}) if part and tool else 0.0
+        human.part_hand: handover_point(human.part_hand, by.get(part)),
+        human.tool_hand: handover_point(human.tool_hand, by.get(tool))}) if part and tool else 0.0
     lanes = [lanes for t, location, *lanes in workcell.arm_fastest()
              if location == step.location and t < step.end_s]
     return lower_bound_s(person, lanes[-1] if lanes else ())

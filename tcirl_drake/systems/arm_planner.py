@@ -98,6 +98,16 @@ class ArmPlanner:
         return self.plant.CalcRelativeTransform(self.plant_context, self.plant.world_frame(),
                                                 self.plant.GetFrameByName(f"tcp_{ARM_SIDE[arm]}"))
 
+    def farthest_forward(self, q: np.ndarray, arm: str) -> float:
+        """The largest x (towards the person) of ``arm``'s elbow, forearm, wrist, gripper
+        and TCP at q (their frames' origins, m)."""
+        side = ARM_SIDE[arm]
+        self.plant.SetPositions(self.plant_context, q)
+        frames = [self.plant.GetBodyByName(f"yumi_link_{k}_{side}").body_frame() for k in (4, 5, 6, 7)] + \
+            [self.plant.GetBodyByName(f"gripper_{side}_base").body_frame(),
+             self.plant.GetFrameByName(f"tcp_{side}")]
+        return max(float(f.CalcPoseInWorld(self.plant_context).translation()[0]) for f in frames)
+
     def closest_distance(self, q: np.ndarray) -> float:
         self.plant.SetPositions(self.plant_context, q)
         query = self.scene_graph.get_query_output_port().Eval(

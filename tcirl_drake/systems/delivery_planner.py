@@ -52,6 +52,11 @@ MAX_SPLITS = 4                   # a segment is split into at most 2^MAX_SPLITS 
 RAISES = (0.06, 0.12)            # how far the middle of a split segment may be lifted (m)
 BRANCH_JUMP = 0.5                # rad: a joint change this large between 3 cm apart poses is
                                  # IK switching branch, not moving along the line
+PERSON_SIDE_X = 0.20             # m: beyond this x an arm moves only along the line into its
+                                 # handover pose (the palms stay beyond x = 0.23 while the person
+                                 # assembles, and wait further out for an object)
+FAR_SIDE = (0.15, 0.0, 0.20)     # m: the far-side arm's handover pose (``handover_point``)
+SWEEP_STEP = 0.1                 # rad: the largest joint change between sampled configurations
 
 
 def last_back(steps, arm: str) -> tuple:
@@ -80,11 +85,18 @@ def ready_point(arm: str) -> tuple[float, float, float]:
     return (0.0, 0.20 if arm == "left" else -0.20, 0.20)
 
 
-def handover_point(hand: str) -> tuple[float, float, float]:
-    """Where the robot presents an object (TCP position) for the person's ``hand`` (the
+def handover_point(hand: str, arm: str | None = None) -> tuple[float, float, float]:
+    """Where ``arm`` presents an object (TCP position) for the person's ``hand`` (the
     person's right is +y): in front of that hand, beside the grid and out of the reach
     the person uses for the stack, so a hand fetching from the stack never stops next to
-    an object held out (the tracker could not tell that from taking it)."""
+    an object held out (the tracker could not tell that from taking it). The arm on the
+    other side (when the hand's own arm cannot take the object) holds it out in the
+    middle instead, on the robot's side of the grid (FAR_SIDE): in front of the hand, the
+    pose is on another IK branch, and the swing there sweeps through where the person's
+    hands wait; further out in the middle, it is over the grid's near row, where the
+    person places."""
+    if arm is not None and arm != hand_side_arm(hand):
+        return FAR_SIDE
     return (0.24, 0.16 if hand == "right" else -0.16, 0.17)
 
 
@@ -112,9 +124,7 @@ def _obstacles_along(steps, elsewhere: frozenset[str], target: str):
 @dataclass(frozen=True)
 class Step(Immutable):
     kind: str                      # "move", "grasp", "release", "offer", "wait_released",
-                                   # "after" (wait for the other arm's lane), "wait_placed"
-                                   # (until the person has placed object_id and their
-                                   # hands are clear of the arm)
+                                   # "after" (wait for the other arm's lane)
     arm: str = ""
     q: np.ndarray | None = None    # move: the 18 YuMi positions to reach
     object_id: str = ""
@@ -363,6 +373,32 @@ class DeliveryPlanner:
                        notes.frozen(detours=[n for p in plans for n in p.detours],
                                     tight=[n for p in plans for n in p.tight]))
 
+    def _swing_out(self, steps: list[Step], q: np.ndarray) -> float | None:
+        """How far (x, m) an arm's elbow, wrist or gripper swings out on ``steps`` from q,
+        if a move takes it beyond PERSON_SIDE_X and beyond both its ends (by more than a
+        centimetre); else None. Sampled along each move that is not on a line into or out
+        of a handover pose (those are straight along x, where the person expects the arm).
+        An arm handing over on the far side takes another IK branch, and its swing can
+        sweep through where the person's hands wait (a Table III run: the gripper to
+        x = 0.34 m, through the hand holding the part)."""
+        worst, q = None, q.copy()
+        for step in steps:
+            if step.kind != "move":
+                continue
+            k = self._planner.arm_indices(step.arm)
+            for target in (*step.via, step.q):
+                end = q.copy()
+                end[k] = target[k]
+                if not step.line:
+                    n = max(1, int(np.ceil(np.max(np.abs(end[k] - q[k])) / SWEEP_STEP)))
+                    reach = max(self._planner.farthest_forward(q + s * (end - q), step.arm)
+                                for s in np.linspace(0.0, 1.0, n + 1))
+                    ends = max(self._planner.farthest_forward(p, step.arm) for p in (q, end))
+                    if reach > max(PERSON_SIDE_X, ends + 0.01) and (worst is None or reach > worst):
+                        worst = reach
+                q = end
+        return worst
+
     def _setting_off_with_tucks(self, lanes):
         """``lanes`` with an arm that waits for the other to tuck out of its way setting
         off as the other starts tucking: the controller holds each of its moves back
@@ -437,6 +473,11 @@ class DeliveryPlanner:
                                  delivery.object_id, t)
             fetch.steps, away.steps = smoothed(fetch.steps), smoothed(away.steps)
             plan = DeliveryPlan(arm, delivery, fetch, away)
+            swing = self._swing_out(plan.steps, q)
+            if swing is not None:
+                reasons.append(f"the {arm} arm{tucked} would swing out to x = {swing:.2f} m, "
+                               f"into the person's side of the desk")
+                continue
             if plan.blocked:
                 near = min(plan.blocked, key=lambda n: n.distance)
                 reasons.append(f"the {arm} arm{tucked} would pass {1e3 * near.distance:.0f} mm "
@@ -512,7 +553,7 @@ class DeliveryPlanner:
                 up.append(seed)
             if _largest_step([at] + up) < _largest_step(down + [at]):
                 down = up[::-1]
-        hx, hy, hz = handover_point(delivery.hand)
+        hx, hy, hz = handover_point(delivery.hand, arm)
         handover = solve((hx, hy, hz), down[0], f"the handover pose for {what}", carrying)
         # A waypoint a few centimetres from the pose it leads to, on another IK branch,
         # would turn that short move into a swing of several seconds (8 s seen at the
@@ -537,10 +578,6 @@ class DeliveryPlanner:
             for k, p in enumerate(keep([stage]) + reach)]
         path_away = [Step("move", arm, p, line=True) for p in reach[-2::-1] + keep([stage])] + \
             [Step("move", arm, ready if ready is not None else q)]
-        if arm != hand_side_arm(delivery.hand):
-            # handed over on the far side: the way back crosses where the person's hands go
-            # to place, so it waits until they have (see Step "wait_placed")
-            path_away = [Step("wait_placed", arm, handover, what)] + path_away
         return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
                 Step("offer", arm, handover, what, FINGERS_HOLD, back=back),
                 Step("wait_released", arm, handover, what)] + path_away

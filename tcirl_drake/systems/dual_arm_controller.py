@@ -65,9 +65,6 @@ LET_GO_DELAY = 0.4
 # margins cover the 20 ms until the next update and the PD's lag behind the reference.
 SLOW_MARGIN = 0.08               # m
 SLOW_SPEED = 0.8 * NEAR_HAND_SPEED
-CLEAR_OF_HANDS = NEAR_HAND       # m: an arm that handed over on the far side goes back once
-                                 # the person has placed and no palm is this close to its TCP,
-PLACED_WAIT = 6.0                # s: or after this long (a palm resting near it, say)
 ARMS_CHECK_STEP = 0.02           # s between the instants at which the arms are checked apart
 ARMS_RETRY = 0.1                 # s between checks of a held-back move while the other arm moves
 
@@ -365,8 +362,7 @@ class DualArmController(LeafSystem):
         """Nothing left to do but moves (home): both objects are with the person, and no
         object is being put back."""
         return not s.returning and s.offers == (None, None) and s.held == (None, None) and \
-            all(step.kind in ("move", "wait_placed") for lane in s.lanes
-                for step in lane.steps[lane.index:])
+            all(step.kind == "move" for lane in s.lanes for step in lane.steps[lane.index:])
 
     def _lane_ends(self, s: ControllerState) -> np.ndarray:
         """Where each arm will be when its lane is done."""
@@ -439,12 +435,12 @@ class DualArmController(LeafSystem):
             before = tuple(lane.index for lane in s.lanes) + \
                 tuple(lane.motion is not None for lane in s.lanes)
             for k in range(2):
-                s = self._advance_lane(s, k, t, context)
+                s = self._advance_lane(s, k, t)
             if before == tuple(lane.index for lane in s.lanes) + \
                     tuple(lane.motion is not None for lane in s.lanes):
                 return s
 
-    def _advance_lane(self, s: ControllerState, k: int, t: float, context) -> ControllerState:
+    def _advance_lane(self, s: ControllerState, k: int, t: float) -> ControllerState:
         arm = ARMS[k]
         while not s.lanes[k].done:
             lane = s.lanes[k]
@@ -491,32 +487,12 @@ class DualArmController(LeafSystem):
                 if s.offers[k] is not None:
                     return s
                 lane = replace(lane, index=lane.index + 1)
-            elif step.kind == "wait_placed":
-                since = t if lane.blocked_since is None else lane.blocked_since
-                if t - since < PLACED_WAIT and self._placing(s, k, step.object_id, context):
-                    return self._set_lane(s, k, replace(lane, blocked_since=since))
-                lane = replace(lane, index=lane.index + 1, blocked_since=None)
             elif step.kind == "release":
                 s = replace(s, held=_with(s.held, k, None), fingers=_with(s.fingers, k, FINGERS_OPEN),
                             targets=_with(s.targets, k, None))
                 lane = replace(lane, index=lane.index + 1)
             s = self._set_lane(s, k, lane)
         return s
-
-    def _placing(self, s: ControllerState, k: int, object_id: str, context) -> bool:
-        """The person holds ``object_id`` with nothing more to come from the other arm
-        (so is about to place it), or has placed it and a palm is still within
-        CLEAR_OF_HANDS of arm k's TCP: the way back of an arm that handed over on the far
-        side would cross their hands. (Holding it while the other arm still brings the
-        other object, the person waits where they are, and the arm goes.)"""
-        if object_id in tuple(self._human.Eval(context)):
-            other = s.lanes[1 - k]
-            return s.offers[1 - k] is None and not any(
-                step.kind == "offer" for step in other.steps[other.index:])
-        poses = self._poses.Eval(context)
-        here = self._planner.tcp_pose(s.q, ARMS[k]).translation()
-        return any(np.linalg.norm(poses[b].translation() - here) < CLEAR_OF_HANDS
-                   for b in self._hand_bodies)
 
     def _tuck_other(self, s: ControllerState, k: int) -> ControllerState:
         """Arm k's move is held back by the other arm, which stands where it is, empty, and
