@@ -103,9 +103,9 @@ class ArmPlanner:
         and TCP at q (their frames' origins, m)."""
         side = ARM_SIDE[arm]
         self.plant.SetPositions(self.plant_context, q)
-        frames = [self.plant.GetBodyByName(f"yumi_link_{k}_{side}").body_frame() for k in (4, 5, 6, 7)] + \
-            [self.plant.GetBodyByName(f"gripper_{side}_base").body_frame(),
-             self.plant.GetFrameByName(f"tcp_{side}")]
+        bodies = [f"yumi_link_{k}_{side}" for k in (4, 5, 6, 7)] + [f"gripper_{side}_base"]
+        frames = [self.plant.GetBodyByName(b).body_frame() for b in bodies] + \
+            [self.plant.GetFrameByName(f"tcp_{side}")]
         return max(float(f.CalcPoseInWorld(self.plant_context).translation()[0]) for f in frames)
 
     def closest_distance(self, q: np.ndarray) -> float:

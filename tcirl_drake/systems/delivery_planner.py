@@ -94,7 +94,8 @@ def handover_point(hand: str, arm: str | None = None) -> tuple[float, float, flo
     middle instead, on the robot's side of the grid (FAR_SIDE): in front of the hand, the
     pose is on another IK branch, and the swing there sweeps through where the person's
     hands wait; further out in the middle, it is over the grid's near row, where the
-    person places."""
+    person places. (It is 7 cm in front of the stack's front row: a hand fetching from
+    there passes close to it.)"""
     if arm is not None and arm != hand_side_arm(hand):
         return FAR_SIDE
     return (0.24, 0.16 if hand == "right" else -0.16, 0.17)
@@ -409,8 +410,9 @@ class DeliveryPlanner:
             other = lanes[1 - k]
             for i, step in enumerate(lane):
                 j = step.until - 1
-                if step.kind == "after" and 0 <= j < len(other) and other[j].kind == "move" \
-                        and other[j].fingers == FINGERS_CLOSED and self._at_sync(other[j].q, other[j].arm):
+                tuck = other[j] if step.kind == "after" and 0 <= j < len(other) else None
+                if tuck is not None and tuck.kind == "move" and tuck.fingers == FINGERS_CLOSED \
+                        and self._at_sync(tuck.q, tuck.arm):
                     out[k][i] = replace(step, until=j)
         return tuple(tuple(lane) for lane in out)
 
