@@ -228,6 +228,19 @@ def test_the_way_down_to_an_object_is_one_smooth_motion_on_its_vertical_line(sta
     assert np.all(np.abs(v) <= controller._velocity_limits * (1 + 1e-3) + 1e-6)
 
 
+def _from_the_ready_poses(station):
+    """A fresh controller (IK's restarts as in a fresh run) that sees the stack as it is,
+    the stock, and both arms at their ready poses."""
+    controller = delivery_controller(station, seed=0)
+    controller.delivery_planner.clearance.observe(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    p = controller.planner
+    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
+    for arm in ("left", "right"):
+        q = p.solve(arm, top_down(ready_point(arm)), q).q
+    return controller, {i.id: i for i in station.stock}, q
+
+
 @pytest.mark.parametrize("part_id, tool_id", [("part_blue_square_2", "fastener_hex_3"),
                                               ("part_yellow_hex_1", "fastener_hex_2")])
 def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
@@ -238,15 +251,8 @@ def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
     into the person's side, through a waiting hand (paper_4x3, before)."""
     from tcirl_drake.learning.assistance import Assistance, Delivery
     from tcirl_drake.systems.delivery_planner import STAGE_X
-    controller = delivery_controller(station, seed=0)
-    deliveries = controller.delivery_planner
-    deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
-        station.plant.GetMyContextFromRoot(station.create_context())))
-    stock = {i.id: i for i in station.stock}
-    p = controller.planner
-    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
-    for arm in ("left", "right"):
-        q = p.solve(arm, top_down(ready_point(arm)), q).q
+    controller, stock, q = _from_the_ready_poses(station)
+    deliveries, p = controller.delivery_planner, controller.planner
     # the policy's arms: the right arm for both (each object goes by its hand's)
     part, tool = (Delivery(o, stock[o].kind, "right", 0.0, hand, stock[o].position)
                   for o, hand in ((part_id, "right"), (tool_id, "left")))
@@ -276,15 +282,8 @@ def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
     the left arm sets off while the right arm tucks, not once it has."""
     from dataclasses import replace
     from tcirl_drake.learning.assistance import Assistance, Delivery
-    controller = delivery_controller(station, seed=0)
+    controller, stock, q = _from_the_ready_poses(station)
     deliveries = controller.delivery_planner
-    deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
-        station.plant.GetMyContextFromRoot(station.create_context())))
-    stock = {i.id: i for i in station.stock}
-    p = controller.planner
-    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
-    for arm in ("left", "right"):
-        q = p.solve(arm, top_down(ready_point(arm)), q).q
     part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
                   for o, hand in (("part_red_hex_1", "right"), ("fastener_hex_2", "left")))
     planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
@@ -324,15 +323,8 @@ def test_an_object_its_hands_arm_cannot_reach_is_held_out_in_the_middle_by_the_o
     the straight line into a handover pose."""
     from tcirl_drake.learning.assistance import Assistance, Delivery
     from tcirl_drake.systems.delivery_planner import PERSON_SIDE_X, STAGE_X
-    controller = delivery_controller(station, seed=0)
-    deliveries = controller.delivery_planner
-    deliveries.clearance.observe(station.plant.get_body_poses_output_port().Eval(
-        station.plant.GetMyContextFromRoot(station.create_context())))
-    stock = {i.id: i for i in station.stock}
-    p = controller.planner
-    q = p.with_arm_at_sync(p.with_arm_at_sync(np.zeros(18), "left"), "right")
-    for arm in ("left", "right"):
-        q = p.solve(arm, top_down(ready_point(arm)), q).q
+    controller, stock, q = _from_the_ready_poses(station)
+    deliveries, p = controller.delivery_planner, controller.planner
     part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
                   for o, hand in (("part_red_crisscross_2", "right"), ("fastener_crisscross_5", "left")))
     planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
