@@ -392,10 +392,11 @@ class DeliveryPlanner:
                 end[k] = target[k]
                 if not step.line:
                     n = max(1, int(np.ceil(np.max(np.abs(end[k] - q[k])) / SWEEP_STEP)))
-                    reach = max(self._planner.farthest_forward(q + s * (end - q), step.arm)
-                                for s in np.linspace(0.0, 1.0, n + 1))
-                    ends = max(self._planner.farthest_forward(p, step.arm) for p in (q, end))
-                    if reach > max(PERSON_SIDE_X, ends + 0.01) and (worst is None or reach > worst):
+                    xs = [self._planner.farthest_forward(q + s * (end - q), step.arm)
+                          for s in np.linspace(0.0, 1.0, n + 1)]
+                    reach = max(xs)
+                    if reach > max(PERSON_SIDE_X, xs[0] + 0.01, xs[-1] + 0.01) and \
+                            (worst is None or reach > worst):
                         worst = reach
                 q = end
         return worst
