@@ -155,13 +155,28 @@ def test_a_move_into_the_other_arms_way_waits_until_it_has_gone(controller, pose
     np.testing.assert_allclose(s.q[right_arm], both_ready[right_arm])
 
 
+def _lanes_played(controller, s, until=30.0, dt=0.02):
+    """The controller's lanes from state s, stepped alone every dt, the person taking each
+    object as soon as it is held out: (t, the state just updated at t)."""
+    from dataclasses import replace
+    context = controller.CreateDefaultContext()
+    controller.GetInputPort("human_holds").FixValue(context, (None, None))
+    t = 0.0
+    while t < until:
+        s = controller._advance(s, t, context)
+        yield t, s
+        controller.GetInputPort("human_holds").FixValue(context, tuple(
+            (o.object_id if o is not None else None) for o in s.offers))
+        t = round(t + dt, 6)
+        s = replace(s, lanes=tuple(replace(lane, progress=lane.progress + dt) for lane in s.lanes))
+
+
 def test_two_arms_that_block_each_other_do_not_wait_for_ever(station):
     """Each arm picking from the other's side of the stack (paper_4x3's blue hex part by
     the left arm, a square fastener by the right, each 0.11 m into the other's half): from
     their ready poses each arm's way down goes under the other. One tucks back into its home pose
     and returns once the other has gone by, and both reach their handover poses (the
     person taking each object held out)."""
-    from dataclasses import replace
     from tcirl_drake.learning.assistance import Delivery
     controller = delivery_controller(station, seed=0)   # IK's restarts as in a fresh run
     deliveries = controller.delivery_planner
@@ -181,18 +196,13 @@ def test_two_arms_that_block_each_other_do_not_wait_for_ever(station):
                                           ("fastener_square_1", "right", "left"))]
     assert [plan.arm for plan in lanes] == ["left", "right"] and all(plan.alone for plan in lanes)
     s = ControllerState(lanes=(Lane(tuple(lanes[0].steps)), Lane(tuple(lanes[1].steps))), q=q)
-    context = controller.CreateDefaultContext()
-    controller.GetInputPort("human_holds").FixValue(context, (None, None))   # nobody takes them
-    t, offered = 0.0, {}
-    while t < 30.0 and len(offered) < 2:
-        s = controller._advance(s, t, context)
+    offered = {}
+    for t, s in _lanes_played(controller, s):
         for arm, lane in zip(("left", "right"), s.lanes):
             if lane.step is not None and lane.step.kind == "wait_released":
                 offered.setdefault(arm, t)
-        controller.GetInputPort("human_holds").FixValue(context, tuple(
-            (o.object_id if o is not None else None) for o in s.offers))    # the person takes it
-        t = round(t + 0.02, 6)
-        s = replace(s, lanes=tuple(replace(lane, progress=lane.progress + 0.02) for lane in s.lanes))
+        if len(offered) == 2:
+            break
     assert set(offered) == {"left", "right"}, s.lanes
     tucks = [step for lane in s.lanes for step in lane.steps
              if step.kind == "move" and np.allclose(step.q, p.with_arm_at_sync(step.q, step.arm))]
@@ -280,7 +290,6 @@ def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
     half, goes by the right arm, which sets off as soon as the left arm has carried the
     part out of the stack, not once it is home (the person waited for the fastener). And
     the left arm sets off while the right arm tucks, not once it has."""
-    from dataclasses import replace
     from tcirl_drake.learning.assistance import Assistance, Delivery
     controller, stock, q = _from_the_ready_poses(station)
     deliveries = controller.delivery_planner
@@ -290,13 +299,10 @@ def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
     assert {(o, a) for _, o, a, _ in planned.notes.plans} == {("part_red_hex_1", "left"),
                                                               ("fastener_hex_2", "right")}
     s = ControllerState(lanes=tuple(Lane(lane) for lane in planned.lanes), q=q)
-    context = controller.CreateDefaultContext()
-    controller.GetInputPort("human_holds").FixValue(context, (None, None))
-    t, set_off, left_home, left_set_off, tucked = 0.0, None, None, None, None
+    set_off, left_home, left_set_off, tucked = None, None, None, None
     fetching = next(i for i, step in enumerate(planned.lanes[1]) if step.starts == "fastener_hex_2")
     assert planned.lanes[1][0].kind == "move" and fetching > 1      # the tuck, first
-    while t < 30.0 and not all(lane.done for lane in s.lanes):
-        s = controller._advance(s, t, context)
+    for t, s in _lanes_played(controller, s):
         if left_set_off is None and s.lanes[0].motion is not None:
             left_set_off = t
         if tucked is None and s.lanes[1].index >= 1:
@@ -305,10 +311,8 @@ def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
             set_off = t
         if left_home is None and s.lanes[0].done:
             left_home = t
-        controller.GetInputPort("human_holds").FixValue(context, tuple(
-            (o.object_id if o is not None else None) for o in s.offers))    # the person takes it
-        t = round(t + 0.02, 6)
-        s = replace(s, lanes=tuple(replace(lane, progress=lane.progress + 0.02) for lane in s.lanes))
+        if all(lane.done for lane in s.lanes):
+            break
     assert all(lane.done for lane in s.lanes), s.lanes
     assert set_off is not None and left_home is not None and set_off < left_home - 1.0
     assert left_set_off < tucked

@@ -23,9 +23,9 @@ def station():
     return build_station(load_scenario(PAPER_4X3))
 
 
-def planning_model(station) -> PlanningModel:
+def planning_model(station, model=PlanningModel) -> PlanningModel:
     scene = SceneIndex.of(station.plant, station.stock)
-    return PlanningModel(station.directives, station.stock,
+    return model(station.directives, station.stock,
                          {o: grasp_offset("robot_left", info) for o, info in scene.objects.items()},
                          scene.object_bodies)
 
@@ -207,10 +207,7 @@ def test_a_delivery_the_other_arm_blocks_is_never_planned_through_it(station, at
     """The controller holds back every move that would bring the arms within MIN_CLEARANCE,
     so a plan with such a move would wait for ever (a Table III run stalled so): the
     planner takes the other arm instead, or skips the delivery."""
-    scene = SceneIndex.of(station.plant, station.stock)
-    checker = _LeftArmInTheWay(station.directives, station.stock,
-                               {o: grasp_offset("robot_left", info) for o, info in scene.objects.items()},
-                               scene.object_bodies)
+    checker = planning_model(station, _LeftArmInTheWay)
     checker.observe(station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context())))
     deliveries = DeliveryPlanner(ArmPlanner(YUMI_POSE, model=checker),
