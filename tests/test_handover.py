@@ -140,8 +140,10 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
         RuleConfig({"colour": "blue"}, "upper_half"), RuleConfig({"colour": "red"}, "lower_half")])
     workcell = build_workcell(scenario, GRID, contrary, model=model, human_first=1)
 
-    def done(w):      # the first object put back, and let go of
-        return len(w.task_state().placed) >= 2 and w.arm_notes().returned \
+    def done(w):      # the refused part put back, and everything let go of
+        refused = w.human.refused(w.human.GetMyContextFromRoot(w.context))
+        return len(w.task_state().placed) >= 2 and refused and \
+            refused[0][1] in [o for _, o, _ in w.arm_notes().returned] \
             and not any(g.startswith("robot") for g, _ in w.held)
 
     timing = run(workcell, done, max_time=120.0)
@@ -154,7 +156,7 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     assert location == 10 and catalogue[refused].kind.get("colour") == "blue"
     # the refused part goes back, and so does any fastener fetched for it
     returned = [o for _, o, _ in workcell.arm_notes().returned]
-    assert returned[0] == refused and all(not catalogue[o].is_part for o in returned[1:])
+    assert refused in returned and all(not catalogue[o].is_part for o in returned if o != refused)
     plant = workcell.station.plant
     context = plant.GetMyContextFromRoot(workcell.context)
     for object_id in returned:

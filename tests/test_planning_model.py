@@ -10,7 +10,8 @@ from tcirl_drake.learning.assistance import Assistance, Delivery
 from tcirl_drake.workcell.scenario import load_scenario
 from tcirl_drake.workcell.station import GRASP_TCP_HEIGHT, YUMI_POSE, build_station, grasp_offset
 from tcirl_drake.systems.arm_planner import ArmPlanner, top_down
-from tcirl_drake.systems.delivery_planner import DeliveryPlanner, handover_point, ready_point
+from tcirl_drake.systems.delivery_planner import (FAR_SIDE, DeliveryPlanner, handover_point,
+                                                  ready_point)
 from tcirl_drake.systems.dual_arm_controller import DualArmController, Lane
 from tcirl_drake.systems.planning_model import MIN_CLEARANCE, Clearance, PlanningModel
 from tcirl_drake.systems.scene import SceneIndex
@@ -301,3 +302,42 @@ def test_the_moves_into_and_out_of_the_handover_pose_stay_on_its_ik_branch(stati
     for step in steps[offer - 2:offer + 3]:
         if step.kind == "move" and np.linalg.norm(planner.tcp_pose(step.q, arm).translation() - at) < 0.03:
             assert np.max(np.abs(step.q[joints] - held_out[joints])) <= BRANCH_JUMP
+
+
+def test_objects_on_the_far_halves_go_by_both_arms_at_once_one_after_the_other_in_the_middle(
+        station, clearance, planner, at_ready):
+    """The part lies on the right arm's half and goes to the person's right hand (the left
+    arm's side); the fastener the other way round. Each arm fetches the object on its own
+    half, both at once, and hands it over in the middle; the fastener's arm waits over its
+    slot, holding the fastener, until the part's arm has backed out of the middle. (Before,
+    the right arm fetched both in turn: 10.5 s against 4.6 s for the longer lane now.)"""
+    heights = {"part_red_square_1": GRASP_TCP_HEIGHT, "fastener_square_1": GRASP_TCP_HEIGHT}
+    deliveries = DeliveryPlanner(planner, heights, clearance=clearance)
+    kinds = {i.id: i.kind for i in station.stock}
+    part = Delivery("part_red_square_1", kinds["part_red_square_1"], "left", 0.0, "right",
+                    _slot(station, "part_red_square_1"))
+    tool = Delivery("fastener_square_1", kinds["fastener_square_1"], "right", 0.0, "left",
+                    _slot(station, "fastener_square_1"))
+    planned = deliveries.plan_assistance(Assistance(0, part, tool), at_ready, 0.0)
+    left, right = planned.lanes
+    assert {s.arm for s in left} == {"left"} and {s.arm for s in right} == {"right"}
+    assert [s.object_id for s in right if s.kind == "grasp"] == ["part_red_square_1"]
+    assert [s.object_id for s in left if s.kind == "grasp"] == ["fastener_square_1"]
+    for lane, arm in ((left, "left"), (right, "right")):
+        offer = next(s for s in lane if s.kind == "offer")
+        assert planner.tcp_pose(offer.q, arm).translation() == pytest.approx(FAR_SIDE, abs=0.005)
+    assert "after" not in [s.kind for s in right]
+    waits = [k for k, s in enumerate(left) if s.kind == "after"]
+    assert len(waits) == 1
+    wait = left[waits[0]]
+    grasp = next(k for k, s in enumerate(left) if s.kind == "grasp")
+    assert waits[0] > grasp       # it fetches before it waits
+    # it waits over the stack (behind its front row), holding the fastener
+    before = left[waits[0] - 1]
+    assert before.object_id == "fastener_square_1"
+    assert planner.tcp_pose(before.q, "left").translation()[0] < 0.09
+    # until the part's arm has let go and moved back out of the middle, not before
+    released = next(k for k, s in enumerate(right) if s.kind == "wait_released")
+    assert wait.until == released + 2 and right[released + 1].kind == "move"
+    backed_out = planner.tcp_pose(right[released + 1].q, "right").translation()
+    assert backed_out[0] < FAR_SIDE[0] - 0.02

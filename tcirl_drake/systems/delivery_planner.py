@@ -55,6 +55,8 @@ BRANCH_JUMP = 0.5                # rad: a joint change this large between 3 cm a
 PERSON_SIDE_X = 0.20             # m: beyond this x an arm moves only along the line into its
                                  # handover pose (the palms stay beyond x = 0.23 while the person
                                  # assembles, and wait further out for an object)
+INNER_REACH = 0.06               # m past the stack's middle line that an arm still fetches
+                                 # from alongside the other (the inner columns, 5.5 cm off it)
 FAR_SIDE = (0.15, 0.0, 0.20)     # m: the far-side arm's handover pose (``handover_point``)
 SWEEP_STEP = 0.1                 # rad: the largest joint change between sampled configurations
 
@@ -75,8 +77,9 @@ def hand_side_arm(hand: str) -> str:
 
 
 def _on_its_side(delivery: Delivery) -> bool:
-    """The object lies on its arm's half of the stack (or on the middle line)."""
-    return np.sign(ready_point(delivery.arm)[1]) * delivery.position[1] >= -0.01
+    """The object lies on its arm's half of the stack, or no farther past the middle line
+    than INNER_REACH."""
+    return np.sign(ready_point(delivery.arm)[1]) * delivery.position[1] >= -INNER_REACH
 
 
 def ready_point(arm: str) -> tuple[float, float, float]:
@@ -338,9 +341,11 @@ class DeliveryPlanner:
         desk, not at the handover poses. Both arms at once when neither plan needs the
         other arm moved out of its way (the controller keeps the arms apart on one time
         base) and each object lies on its arm's half of the stack (else one arm would pick
-        from under the other); otherwise the deliveries follow each other, the part first,
-        the second arm setting off as soon as the first has left the stack when it can
-        (``_second_sets_off_early``)."""
+        from under the other; ``_on_its_side``). When instead each lies on the other arm's
+        half, both arms at once all the same, each with the object on its half, to the
+        middle one after the other (``_through_the_middle``). Otherwise the deliveries
+        follow each other, the part first, the second arm setting off as soon as the first
+        has left the stack when it can (``_second_sets_off_early``)."""
         notes = _Notes()
         elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
         tool_elsewhere = elsewhere | {assistance.part.object_id}
@@ -362,6 +367,12 @@ class DeliveryPlanner:
                 return Planned((lanes["left"], lanes["right"]),
                                notes.frozen(detours=part.detours + tool.detours,
                                             tight=part.tight + tool.tight))
+        swapped = (replace(part_delivery, arm=tool_arm), replace(tool_delivery, arm=part_arm))
+        if part_arm != tool_arm and all(_on_its_side(d) for d in swapped):
+            crossed = self._through_the_middle(*swapped, q_start,
+                                               elsewhere, tool_elsewhere, t)
+            if crossed is not None:
+                return crossed
         part = self._plan_delivery(part_delivery, q_start, elsewhere, t, notes)
         tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
                                    tool_elsewhere, t, notes)
@@ -373,6 +384,50 @@ class DeliveryPlanner:
         return Planned(self._setting_off_with_tucks(lanes),
                        notes.frozen(detours=[n for p in plans for n in p.detours],
                                     tight=[n for p in plans for n in p.tight]))
+
+    def _through_the_middle(self, part_delivery: Delivery, tool_delivery: Delivery,
+                            q_start: np.ndarray, elsewhere: frozenset[str],
+                            tool_elsewhere: frozenset[str], t: float) -> Planned | None:
+        """The part lies on the half of the stack (within INNER_REACH) of the arm on the
+        fastener's hand's side, and the fastener on the other's (so at least one of them is
+        away from its own hand's arm): each goes by the arm of its half (the nearer, as
+        Sec. IV-B pairs them) to the pose in the middle (FAR_SIDE), the part first. Both
+        arms fetch at once; the fastener's arm holds its object over its slot until the
+        part's arm has backed out of the middle, then brings it in. Otherwise one arm would
+        fetch both in turn, or the arms would cross over the stack one after the other: a
+        step about twice as long. None when either arm cannot do its delivery alone, or the
+        part's arm cannot keep clear of the fastener's arm waiting over its slot; the
+        caller then plans them in turn. (Waiting beside the middle instead saved 0.1 s of
+        the fastener's way in and put the part's arm on a detour of 2 s around it.)"""
+        tool = self._plan_delivery(tool_delivery, self._planner.with_arm_at_sync(
+            q_start, part_delivery.arm), tool_elsewhere, t, _Notes(), only=True)
+        if not tool or not tool.alone:
+            return None
+        steps = tuple(tool.steps)
+        grasp = next(i for i, step in enumerate(steps) if step.kind == "grasp")
+        stage = next((i for i, step in enumerate(steps) if i > grasp and step.kind == "move" and
+                      self._planner.tcp_pose(step.q, tool.arm).translation()[0] >= STAGE_X - 0.01),
+                     None)
+        if stage is None or steps[stage - 1].kind != "move":
+            return None
+        waiting = q_start.copy()
+        k = self._planner.arm_indices(tool.arm)
+        waiting[k] = steps[stage - 1].q[k]
+        part = self._plan_delivery(part_delivery, waiting, elsewhere, t, _Notes(), only=True)
+        if not part or not part.alone:
+            return None
+        part_steps = tuple(part.steps)
+        released = next(i for i, step in enumerate(part_steps) if step.kind == "wait_released")
+        # the part's arm has done its move back out of the middle
+        out_of_the_middle = released + 2
+        tool_lane = steps[:stage] + (Step("after", tool.arm, until=out_of_the_middle),) + steps[stage:]
+        lanes = {part.arm: part_steps, tool.arm: tool_lane}
+        notes = _Notes()
+        notes.plans += [(t, part_delivery.object_id, part.arm, part_delivery.hand),
+                        (t, tool_delivery.object_id, tool.arm, tool_delivery.hand)]
+        return Planned((lanes["left"], lanes["right"]),
+                       notes.frozen(detours=part.detours + tool.detours,
+                                    tight=part.tight + tool.tight))
 
     def _swing_out(self, steps: list[Step], q: np.ndarray) -> float | None:
         """How far (x, m) an arm's elbow, wrist or gripper swings out on ``steps`` from q,

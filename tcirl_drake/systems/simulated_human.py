@@ -58,7 +58,9 @@ TAKE_APPROACH = 0.10              # in front of an object held out (m), short of
                                   # when rounding made it longer, palm first into the gripper
 SET_DOWN_FROM = 0.02              # the last stretch of putting an object down (m): P1SE
 OFFER_SPEED = 0.01                # a robot-held object slower than this ...
-OFFER_STILL_S = 0.3               # ... for this long is being offered
+OFFER_STILL_S = 0.3               # ... for this long is being offered, once it is
+OFFER_CLEAR_OF_STACK = 0.04       # this far in front of the stack's front row (m): an arm
+                                  # waiting over the stack with an object is not offering it
 PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
                                   # how long to wait for the other object
 
@@ -102,6 +104,7 @@ class SimulatedHuman(LeafSystem):
         self._shoulder = {h: np.asarray(shoulders[h], float) for h in HANDS}
         self._home_q = np.asarray(home_q, float)
         self._rest = resting_heights
+        self._stack_front = max((slot[0] for slot in scene.slots.values()), default=0.0)
         self._style, self._rules, self._fits = style, rules, fits
         self.tool_hand = tool_hand
         self.part_hand = "right" if tool_hand == "left" else "left"
@@ -277,12 +280,17 @@ class SimulatedHuman(LeafSystem):
                        goal=location)
 
     def _taking(self, hand: str, object_id: str, position) -> list[HumanStep]:
-        """Taking an object held out at ``position``: in front of it, to it, grasp, back."""
+        """Taking an object held out at ``position``: in front of it, to it, grasp, and back
+        level towards where the hand rests, out of the way of the other hand (the robot
+        may hold the next object out at the same place, in the middle)."""
         palm = self._palm_for(position)
         approach = palm + [TAKE_APPROACH, 0, 0]
+        k = 3 * HANDS.index(hand)
+        towards_rest = (self._home_q[k:k + 3] + self._shoulder[hand] - palm) * [1, 1, 0]
+        back = palm + TAKE_APPROACH * towards_rest / max(np.linalg.norm(towards_rest), 1e-9)
         return [HumanStep("move", hand, approach, element="R-B"), HumanStep("move", hand, palm, element="R-B"),
                 HumanStep("move", hand, palm, element="G1A"), HumanStep("grasp", hand, object_id=object_id),
-                HumanStep("move", hand, approach, element="M-B")]
+                HumanStep("move", hand, back, element="M-B")]
 
     def take_and_assemble_s(self, location: int, part: str, tool: str, held_out) -> float:
         """How long this person's hands take, from home and back, to take ``part`` and
@@ -350,7 +358,7 @@ class SimulatedHuman(LeafSystem):
             since = previous[1] if still else t
             now[object_id] = (tuple(pose), since)
             if offer is None and still and t - since >= OFFER_STILL_S and pose[2] > 0.1 \
-                    and pose[0] > 0.08:
+                    and pose[0] > self._stack_front + OFFER_CLEAR_OF_STACK:
                 offer = (object_id, pose)
         return offer, now
 
