@@ -24,9 +24,10 @@ An arm holding an object out lets go on its own once the person has it (an ``off
 When the person does something else during a delivery (the observed placements change),
 the arms put back what they hold and go home, then it plans afresh.
 
-Fetching ahead (``fetch_ahead``): once both objects of a step are in the person's hands, the arms fetch the
-command's ``ahead`` assistance (the step after, if the person places as predicted) and
-hold it out while the person is still assembling. When the placement the estimator then
+Fetching ahead (``fetch_ahead``): once both objects of a step are off the stack, the arms
+fetch the command's ``ahead`` assistance (the step after, if the person places as
+predicted), each arm as soon as it is done with the step under way, and hold it out while
+the person is still assembling. When the placement the estimator then
 sees is the predicted one, and the policy's assistance for it is the same (location, kinds
 and hands), the delivery under way is that assistance; otherwise the arms put back what
 they fetched ahead and deliver what the policy now says. Each is kept in ``aheads``.
@@ -340,22 +341,34 @@ class DualArmController(LeafSystem):
             s = self._abort(s, t, self._observe(context))
         elif not busy and s.returning:
             s = replace(s, returning=False, handled=None)
-        if self._homeward(s):            # the next plan can start where the arms are going
-            start = self._lane_ends(s)
-            if command.placed != s.handled and isinstance(command.outcome, Assistance):
-                planned = self.delivery_planner.plan_assistance(command.outcome, start, t,
-                                                                self._observe(context))
-                fastest = (t, command.outcome.location) + tuple(
-                    self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
-                s = self._run(replace(s, handled=command.placed, fastest=s.fastest + (fastest,)),
-                              planned)
-            elif self._fetch_ahead and command.placed == s.handled and \
-                    command.ahead is not None and s.ahead_for is None:
-                planned = self.delivery_planner.plan_assistance(command.ahead, start, t,
-                                                                self._observe(context))
-                s = self._run(replace(s, ahead_for=command.expected, ahead=command.ahead), planned)
+        # the next plan starts where the arms are going
+        if self._homeward(s) and command.placed != s.handled and \
+                isinstance(command.outcome, Assistance):
+            s = self._plan(s, command.outcome, t, context)
+            s = replace(s, handled=command.placed)
+        elif self._fetch_ahead and self._all_picked(s) and command.placed == s.handled and \
+                command.ahead is not None and s.ahead_for is None:
+            s = self._plan(s, command.ahead, t, context)
+            s = replace(s, ahead_for=command.expected, ahead=command.ahead)
         s = self._advance(s, t, context)
         state.get_mutable_abstract_state(self._state).set_value(replace(s, rate=self._rate(s, context)))
+
+    def _plan(self, s: ControllerState, assistance: Assistance, t: float, context) -> ControllerState:
+        """``assistance`` planned from where the arms are going and queued after what each
+        lane still has to do; its lanes' times at the speed limits kept (``fastest``)."""
+        start = self._lane_ends(s)
+        planned = self.delivery_planner.plan_assistance(assistance, start, t, self._observe(context))
+        fastest = (t, assistance.location) + tuple(
+            self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
+        return self._run(replace(s, fastest=s.fastest + (fastest,)), planned)
+
+    @staticmethod
+    def _all_picked(s: ControllerState) -> bool:
+        """Both objects of the delivery under way are off the stack (held, held out or
+        with the person) and none is being put back: the arms can fetch the next step's
+        as each comes free, queued after what it still has to do."""
+        return not s.returning and not any(step.kind == "grasp" for lane in s.lanes
+                                           for step in lane.steps[lane.index:])
 
     @staticmethod
     def _homeward(s: ControllerState) -> bool:
@@ -375,7 +388,10 @@ class DualArmController(LeafSystem):
 
     def _run(self, s: ControllerState, planned: Planned) -> ControllerState:
         """``planned`` after what each lane still has to do (its moves home, or nothing)."""
-        rest = [lane.steps[lane.index:] for lane in s.lanes]
+        # what is left, its waits for the other lane counted from where that lane is now
+        rest = [tuple(replace(step, until=max(0, step.until - s.lanes[1 - k].index))
+                      if step.kind == "after" else step for step in lane.steps[lane.index:])
+                for k, lane in enumerate(s.lanes)]
         lanes = []
         for k, lane in enumerate(s.lanes):
             shifted = tuple(replace(step, until=step.until + len(rest[1 - k]))
