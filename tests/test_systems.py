@@ -210,7 +210,7 @@ def test_estimator_records_the_hands_each_placed_object_was_held_in(scene):
 
 
 from tcirl_drake.learning.scripted import same_shape_tool
-from tcirl_drake.systems.simulated_human import SimulatedHuman
+from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET, SimulatedHuman
 from tcirl_drake.task.rules import paper_rules
 from tcirl_drake.task.style import WorkingStyle
 
@@ -458,7 +458,7 @@ def test_a_hand_that_took_an_object_in_the_middle_clears_the_middle_for_the_othe
         if human.GetOutputPort("grasp").Eval(context)[1] == part:
             palms.append(SHOULDERS["right"] + human.GetOutputPort("desired_state").Eval(context)[3:6])
     assert len(palms) == 60
-    grasped_at = np.asarray(middle) + [0.08, 0.0, 0.005]   # the palm over the object
+    grasped_at = np.asarray(middle) + HAND_HOLD_OFFSET       # the palm over the object
     backed_out = palms[-1]
     assert np.linalg.norm(backed_out - grasped_at) == pytest.approx(0.10, abs=0.01)
     assert backed_out[1] > 0.06                 # the right hand on the person's right (+y)
@@ -481,3 +481,44 @@ def test_an_object_held_still_over_the_stack_is_not_taken_for_one_held_out(scene
     human.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={tool: held_out}))
     simulator.AdvanceTo(3.0)
     assert human.GetOutputPort("desired_state").Eval(context)[:6] != pytest.approx(HOME)
+
+
+@pytest.mark.parametrize("arm_leaves", [True, False])
+def test_a_person_about_to_place_waits_for_an_arm_in_the_way(scene, arm_leaves):
+    """Holding both objects, the person waits to carry the part to its cell while a robot
+    arm is in the hand's path (an arm going back from a handover, slow near the hands),
+    and sets off once it has gone, or after ARM_PATIENCE_S all the same."""
+    from dataclasses import replace as replaced
+    from tcirl_drake.systems.simulated_human import (ARM_PATIENCE_S, LIFT, TRAVEL_HEIGHT,
+                                                     HumanState)
+    n = len(_poses(scene))
+    human = _human(replaced(scene, arm_chains=((n, n + 1),)), WorkingStyle(), fetch_all=False)
+    part, tool, goal = "part_blue_square_1", "fastener_square_1", 9
+    x, y, _ = PLACEMENT.cell_centre(GRID, goal)
+    home_palm = SHOULDERS["right"] + HOME[3:]
+    over_cell = np.array([x, y, REST + 0.001 + LIFT]) + HAND_HOLD_OFFSET
+    in_the_way = (np.array([home_palm[0], home_palm[1], TRAVEL_HEIGHT]) +
+                  np.array([over_cell[0], over_cell[1], TRAVEL_HEIGHT])) / 2
+
+    def poses(arm_at):
+        return _poses(scene) + [RigidTransform(list(arm_at)), RigidTransform(list(arm_at + [0, 0, 0.05]))]
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    human.GetInputPort("body_poses").FixValue(context, poses(in_the_way))
+    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
+    human.GetInputPort("robot_grasp").FixValue(context, (None, None))
+    context.get_mutable_abstract_state(0).set_value(HumanState(q=HOME.copy(), held=(tool, part), goal=goal))
+
+    def right_palm():
+        return SHOULDERS["right"] + human.GetOutputPort("desired_state").Eval(context)[3:6]
+    simulator.AdvanceTo(1.0)
+    assert right_palm() == pytest.approx(home_palm)            # waiting, both in hand
+    assert human.GetOutputPort("grasp").Eval(context) == (tool, part)
+    if arm_leaves:
+        human.GetInputPort("body_poses").FixValue(context, poses(np.array([0.0, -0.2, 0.5])))
+        simulator.AdvanceTo(1.5)
+    else:
+        simulator.AdvanceTo(ARM_PATIENCE_S - 0.1)
+        assert right_palm() == pytest.approx(home_palm)
+        simulator.AdvanceTo(ARM_PATIENCE_S + 0.5)
+    assert np.linalg.norm(right_palm() - home_palm) > 0.02      # on its way to the cell

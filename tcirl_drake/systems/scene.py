@@ -18,6 +18,8 @@ class SceneIndex:
     object_bodies: dict[str, int]                    # object id -> body index
     objects: dict[str, ObjectInfo]
     slots: dict[str, tuple[float, float, float]]     # object id -> stack position (desk)
+    # each arm's forearm, wrist and gripper bodies in order along the arm (none without a robot)
+    arm_chains: tuple[tuple[int, ...], ...] = ()
 
     @staticmethod
     def of(plant: MultibodyPlant, stock: Stock) -> "SceneIndex":
@@ -29,4 +31,7 @@ class SceneIndex:
             bodies[item.id] = int(body.index())
             objects[item.id] = item.info
             slots[item.id] = item.position
-        return SceneIndex(hands, bodies, objects, slots)
+        chains = tuple(tuple(int(plant.GetBodyByName(name).index()) for name in
+                             [f"yumi_link_{k}_{side}" for k in (4, 5, 6, 7)] + [f"gripper_{side}_base"])
+                       for side in ("l", "r")) if plant.HasBodyNamed("gripper_l_base") else ()
+        return SceneIndex(hands, bodies, objects, slots, chains)

@@ -47,7 +47,9 @@ from tcirl_drake.task.style import WorkingStyle
 HANDS = ("left", "right")
 # A hand holds an object in front of its fingers (towards -x, the robot) and a little
 # below the palm's centre; see tcirl_drake.workcell.station.grasp_offset.
-HAND_HOLD_OFFSET = np.array([0.08, 0.0, 0.005])   # palm minus held object (world frame)
+HAND_HOLD_OFFSET = np.array([0.085, 0.0, 0.005])  # palm minus held object (world frame): at
+                                                   # 0.08 the palm's front came within 2-3 mm of
+                                                   # the gripper's finger at every handover
 LIFT = 0.10
 # Long moves rise to this palm height first, cross, and come down, as people lift their
 # hands over the work (and over what the robot holds out) instead of sweeping through it.
@@ -63,6 +65,10 @@ OFFER_CLEAR_OF_STACK = 0.04       # this far in front of the stack's front row (
                                   # waiting over the stack with an object is not offering it
 PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
                                   # how long to wait for the other object
+ARM_CLEARANCE = 0.12              # a hand about to place keeps its palm and what it holds
+                                  # this far from the robot's forearms, wrists and grippers
+                                  # (points along them, m) ...
+ARM_PATIENCE_S = 3.0              # ... waiting for an arm in the way at most this long
 
 
 @dataclass(frozen=True)
@@ -86,6 +92,7 @@ class HumanState(Immutable):
     goal: int | None = None               # the location being worked on
     seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects: (last position, still since)
     waiting_since: float | None = None         # holding one object, waiting for the other
+    arm_in_the_way_since: float | None = None  # both in hand, waiting for an arm to move away
     mistakes: tuple[tuple[float, int], ...] = ()              # (t, location) wrong part placed
     deviations: tuple[tuple[float, int, int], ...] = ()       # (t, style's location, chosen)
     refused: tuple[tuple[float, str, int], ...] = ()          # (t, object, location)
@@ -242,8 +249,14 @@ class SimulatedHuman(LeafSystem):
         hands_full = all(h is not None for h in s.held)
         if s.goal is not None and hands_full:
             part, tool = (s.held[HANDS.index(self.part_hand)], s.held[HANDS.index(self.tool_hand)])
-            steps = self._placing(s.goal, part, tool) + self._home()
-            return replace(s, steps=tuple(steps), index=0, placed=s.placed + (s.goal,), goal=None)
+            placing = self._placing(s.goal, part, tool)
+            part_down = placing[:next(i for i, step in enumerate(placing) if step.kind == "release")]
+            if self._arm_in_the_way(s.q, part_down, poses):
+                since = t if s.arm_in_the_way_since is None else s.arm_in_the_way_since
+                if t - since < ARM_PATIENCE_S:
+                    return replace(s, arm_in_the_way_since=since)
+            return replace(s, steps=tuple(placing + self._home()), index=0,
+                           placed=s.placed + (s.goal,), goal=None, arm_in_the_way_since=None)
         location = self._style.next_location(self._grid, placed)
         if location is None:
             return s
@@ -361,6 +374,34 @@ class SimulatedHuman(LeafSystem):
                     and pose[0] > self._stack_front + OFFER_CLEAR_OF_STACK:
                 offer = (object_id, pose)
         return offer, now
+
+    def _arm_in_the_way(self, q: np.ndarray, steps, poses) -> bool:
+        """Some point of the hands' paths for ``steps`` from q (the palm, and what it holds
+        in front of it) passes within ARM_CLEARANCE of a robot arm where it is now: a
+        person does not carry a part into a robot arm (one going back from a handover is
+        slow near the hands, and the path to a cell behind the handover pose crossed it).
+        The person looks before putting the part down; by the time the fastener follows,
+        the arms have gone on."""
+        points = []
+        for chain in self._scene.arm_chains:
+            along = [poses[body].translation() for body in chain]
+            points += along + [(a + b) / 2 for a, b in zip(along, along[1:])]
+        if not points:
+            return False
+        arm = np.array(points)
+        for step in steps:
+            if step.kind != "move":
+                continue
+            start = self._palm(q, step.hand)
+            for end in self._waypoints(q, step):
+                n = max(1, int(np.ceil(np.linalg.norm(end - start) / 0.02)))
+                for palm in np.linspace(start, end, n + 1):
+                    for point in (palm, palm - HAND_HOLD_OFFSET):
+                        if np.min(np.linalg.norm(arm - point, axis=1)) < ARM_CLEARANCE:
+                            return True
+                start = end
+            q = self._q_for(q, step.hand, step.target)
+        return False
 
     def _palm(self, q: np.ndarray, hand: str) -> np.ndarray:
         k = 3 * HANDS.index(hand)
