@@ -357,10 +357,9 @@ def test_an_object_its_hands_arm_cannot_reach_is_held_out_in_the_middle_by_the_o
         at = np.where(own, step.q, at)
 
 
-def _controller_alone(station, fetch_ahead=False, at_ready=False):
+def _controller_alone(station, fetch_ahead=False):
     """The delivery controller alone in a Simulator, its inputs fixed: the YuMi at its
-    default state (``at_ready``: both arms at their ready poses, where they are between
-    deliveries), every object on its slot, the person holding nothing (set ``command``).
+    default state, every object on its slot, the person holding nothing (set ``command``).
     (controller, simulator, context, stock by id)."""
     from pydrake.systems.analysis import Simulator
     controller = delivery_controller(station, seed=0, fetch_ahead=fetch_ahead)
@@ -368,11 +367,8 @@ def _controller_alone(station, fetch_ahead=False, at_ready=False):
     plant_context = plant.GetMyContextFromRoot(station.create_context())
     simulator = Simulator(controller)
     context = simulator.get_mutable_context()
-    robot_state = plant.GetPositionsAndVelocities(plant_context, plant.GetModelInstanceByName("yumi"))
-    if at_ready:
-        q = _from_the_ready_poses(station)[2]
-        robot_state[controller._station_q] = q[:len(controller._station_q)]
-    controller.GetInputPort("robot_state").FixValue(context, robot_state)
+    controller.GetInputPort("robot_state").FixValue(context, plant.GetPositionsAndVelocities(
+        plant_context, plant.GetModelInstanceByName("yumi")))
     controller.GetInputPort("body_poses").FixValue(
         context, plant.get_body_poses_output_port().Eval(plant_context))
     controller.GetInputPort("human_holds").FixValue(context, (None, None))
@@ -484,34 +480,3 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
     for object_id, (q, arm) in released.items():
         _grasped_above_its_slot(controller, stock, object_id, q, arm)
 
-
-def test_fetching_ahead_an_arm_done_with_its_handover_sets_off_before_the_other_is(station):
-    """The controller alone, fetching ahead: the step for cell 11 goes through the middle
-    (the part by the right arm first, then the fastener by the left). Once the part is
-    with the person, the right arm sets off for the next step's part while the left arm
-    still holds the fastener out (the person takes it 3 s late), not once both are done."""
-    from tcirl_drake.learning.assistance import Assistance
-    from tcirl_drake.systems.policy import PolicyCommand
-    controller, simulator, context, stock = _controller_alone(station, fetch_ahead=True, at_ready=True)
-    holds, delivery = controller.GetInputPort("human_holds"), _delivery_of(stock)
-    first = ("fastener_square_1", "part_red_square_1")          # (left hand, right hand)
-    ahead = ("fastener_square_2", "part_red_square_2")
-    controller.GetInputPort("command").FixValue(context, PolicyCommand((), 11, Assistance(
-        11, delivery(first[1], "right"), delivery(first[0], "left")), ahead=Assistance(
-        10, delivery(ahead[1], "right"), delivery(ahead[0], "left"))))
-    held_out, taken, t = {}, set(), 0.0
-    while t < 40.0 and first[0] not in taken:
-        t = round(t + 0.02, 6)
-        simulator.AdvanceTo(t)
-        s = context.get_abstract_state(0).get_value()
-        for offer in s.offers:
-            if offer is not None:
-                held_out.setdefault(offer.object_id, t)
-        taken |= {o for o, since in held_out.items() if o == first[1] or t > since + 3.0}
-        holds.FixValue(context, tuple(o if o in taken else None for o in first))
-    assert first[0] in taken, s.lanes
-    started = {o: (when, arm) for when, o, arm in controller.notes(context).started}
-    assert started[first[1]][1] == "right" and started[first[0]][1] == "left"
-    # the right arm set off for the next part before the fastener was taken
-    assert ahead[1] in started and started[ahead[1]][1] == "right"
-    assert started[ahead[1]][0] < held_out[first[0]] + 3.0

@@ -24,10 +24,11 @@ An arm holding an object out lets go on its own once the person has it (an ``off
 When the person does something else during a delivery (the observed placements change),
 the arms put back what they hold and go home, then it plans afresh.
 
-Fetching ahead (``fetch_ahead``): once both objects of a step are off the stack, the arms
-fetch the command's ``ahead`` assistance (the step after, if the person places as
-predicted), each arm as soon as it is done with the step under way, and hold it out while
-the person is still assembling. When the placement the estimator then
+Fetching ahead (``fetch_ahead``): once both objects of a step are in the person's hands,
+the arms fetch the command's ``ahead`` assistance (the step after, if the person places
+as predicted) and hold it out while the person is still assembling. (Fetching it as soon
+as each arm is done with the step under way, queued after what the other still does,
+stalled paper_4x3: each arm waiting for the other, one of them holding a part.) When the placement the estimator then
 sees is the predicted one, and the policy's assistance for it is the same (location, kinds
 and hands), the delivery under way is that assistance; otherwise the arms put back what
 they fetched ahead and deliver what the policy now says. Each is kept in ``aheads``.
@@ -346,7 +347,7 @@ class DualArmController(LeafSystem):
                 isinstance(command.outcome, Assistance):
             s = self._plan(s, command.outcome, t, context)
             s = replace(s, handled=command.placed)
-        elif self._fetch_ahead and self._all_picked(s) and command.placed == s.handled and \
+        elif self._fetch_ahead and self._homeward(s) and command.placed == s.handled and \
                 command.ahead is not None and s.ahead_for is None:
             s = self._plan(s, command.ahead, t, context)
             s = replace(s, ahead_for=command.expected, ahead=command.ahead)
@@ -361,14 +362,6 @@ class DualArmController(LeafSystem):
         fastest = (t, assistance.location) + tuple(
             self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
         return self._run(replace(s, fastest=s.fastest + (fastest,)), planned)
-
-    @staticmethod
-    def _all_picked(s: ControllerState) -> bool:
-        """Both objects of the delivery under way are off the stack (held, held out or
-        with the person) and none is being put back: the arms can fetch the next step's
-        as each comes free, queued after what it still has to do."""
-        return not s.returning and not any(step.kind == "grasp" for lane in s.lanes
-                                           for step in lane.steps[lane.index:])
 
     @staticmethod
     def _homeward(s: ControllerState) -> bool:
