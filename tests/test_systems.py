@@ -440,17 +440,25 @@ def test_a_hand_backs_out_of_a_handover_level_not_up_into_the_gripper(scene, hel
     assert max(heights) - grasped_at < 0.01
 
 
+def _after_two_placements(scene, robot_holds, moved):
+    """The person (parts right, fasteners left) after their own first two placements,
+    waiting for the robot, which holds ``robot_holds`` (left gripper, right gripper) with
+    those objects at ``moved``: (person, simulator, context)."""
+    human = _human(scene, WorkingStyle(), fetch_all=False)
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    human.GetInputPort("body_poses").FixValue(context, _poses(scene, moved=moved))
+    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
+    human.GetInputPort("robot_grasp").FixValue(context, robot_holds)
+    return human, simulator, context
+
+
 def test_a_hand_that_took_an_object_in_the_middle_clears_the_middle_for_the_other_hand(scene):
     """Both objects of a step can be held out in the middle, one after the other: the hand
     that took the first backs out towards its own side, not straight towards the person,
     where the other hand reaches in for the second."""
-    human = _human(scene, WorkingStyle(), fetch_all=False)
     part, middle = "part_blue_square_1", (0.15, 0.0, 0.20)
-    simulator = Simulator(human)
-    context = simulator.get_mutable_context()
-    human.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={part: middle}))
-    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
-    human.GetInputPort("robot_grasp").FixValue(context, (None, part))
+    human, simulator, context = _after_two_placements(scene, (None, part), {part: middle})
     palms, t = [], 0.0
     while t < 5.0 and len(palms) < 60:          # until 1.2 s after the grasp
         t = round(t + 0.02, 6)
@@ -468,13 +476,8 @@ def test_a_hand_that_took_an_object_in_the_middle_clears_the_middle_for_the_othe
 def test_an_object_held_still_over_the_stack_is_not_taken_for_one_held_out(scene):
     """An arm waits over the stack's front row with the fastener until the other arm has
     left the middle: the person does not reach for it there."""
-    human = _human(scene, WorkingStyle(), fetch_all=False)
     tool, over_the_stack = "fastener_square_1", (0.085, 0.11, 0.18)
-    simulator = Simulator(human)
-    context = simulator.get_mutable_context()
-    human.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={tool: over_the_stack}))
-    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
-    human.GetInputPort("robot_grasp").FixValue(context, (tool, None))
+    human, simulator, context = _after_two_placements(scene, (tool, None), {tool: over_the_stack})
     simulator.AdvanceTo(2.0)
     assert human.GetOutputPort("desired_state").Eval(context)[:6] == pytest.approx(HOME)
     held_out = (0.15, 0.0, 0.20)                # the same object, now in the middle
