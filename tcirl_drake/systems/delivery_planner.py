@@ -55,8 +55,6 @@ BRANCH_JUMP = 0.5                # rad: a joint change this large between 3 cm a
 PERSON_SIDE_X = 0.20             # m: beyond this x an arm moves only along the line into its
                                  # handover pose (the palms stay beyond x = 0.23 while the person
                                  # assembles, and wait further out for an object)
-INNER_REACH = 0.06               # m past the stack's middle line that an arm still fetches
-                                 # from alongside the other (the inner columns, 5.5 cm off it)
 FAR_SIDE = (0.15, 0.0, 0.20)     # m: the far-side arm's handover pose (``handover_point``)
 SWEEP_STEP = 0.1                 # rad: the largest joint change between sampled configurations
 
@@ -77,9 +75,10 @@ def hand_side_arm(hand: str) -> str:
 
 
 def _on_its_side(delivery: Delivery) -> bool:
-    """The object lies on its arm's half of the stack, or no farther past the middle line
-    than INNER_REACH."""
-    return np.sign(ready_point(delivery.arm)[1]) * delivery.position[1] >= -INNER_REACH
+    """The object lies on its arm's half of the stack (or on the middle line). An arm
+    fetching from the column next to it on the other half, alongside the other arm,
+    stalled a Table III run: each arm waiting for the other, one holding a part."""
+    return np.sign(ready_point(delivery.arm)[1]) * delivery.position[1] >= -0.01
 
 
 def ready_point(arm: str) -> tuple[float, float, float]:
@@ -388,7 +387,7 @@ class DeliveryPlanner:
     def _through_the_middle(self, part_delivery: Delivery, tool_delivery: Delivery,
                             q_start: np.ndarray, elsewhere: frozenset[str],
                             tool_elsewhere: frozenset[str], t: float) -> Planned | None:
-        """The part lies on the half of the stack (within INNER_REACH) of the arm on the
+        """The part lies on the half of the stack (or the middle line) of the arm on the
         fastener's hand's side, and the fastener on the other's (so at least one of them is
         away from its own hand's arm): each goes by the arm of its half (the nearer, as
         Sec. IV-B pairs them) to the pose in the middle (FAR_SIDE), the part first. Both
