@@ -28,10 +28,11 @@ Fetching ahead (``fetch_ahead``): once both objects of a step are in the person'
 the arms fetch the command's ``ahead`` assistance (the step after, if the person places
 as predicted) and hold it out while the person is still assembling. (Fetching it as soon
 as each arm is done with the step under way, queued after what the other still does,
-stalled paper_4x3: each arm waiting for the other, one of them holding a part.) When the placement the estimator then
-sees is the predicted one, and the policy's assistance for it is the same (location, kinds
-and hands), the delivery under way is that assistance; otherwise the arms put back what
-they fetched ahead and deliver what the policy now says. Each is kept in ``aheads``.
+stalled paper_4x3: each arm waiting for the other, one of them holding a part.) When the
+placement the estimator then sees is the predicted one, and the policy's assistance for it
+is the same (location, kinds and hands), the delivery under way is that assistance;
+otherwise the arms put back what they fetched ahead and deliver what the policy now says.
+Each is kept in ``aheads``.
 
 What the planning noted (deliveries skipped, made, objects put back, moves re-routed or
 not cleared) is added up in the state and read with ``notes(context)``; for each
@@ -342,12 +343,11 @@ class DualArmController(LeafSystem):
             s = self._abort(s, t, self._observe(context))
         elif not busy and s.returning:
             s = replace(s, returning=False, handled=None)
-        # the next plan starts where the arms are going
-        if self._homeward(s) and command.placed != s.handled and \
-                isinstance(command.outcome, Assistance):
+        homeward = self._homeward(s)      # the next plan starts where the arms are going
+        if homeward and command.placed != s.handled and isinstance(command.outcome, Assistance):
             s = self._plan(s, command.outcome, t, context)
             s = replace(s, handled=command.placed)
-        elif self._fetch_ahead and self._homeward(s) and command.placed == s.handled and \
+        elif self._fetch_ahead and homeward and command.placed == s.handled and \
                 command.ahead is not None and s.ahead_for is None:
             s = self._plan(s, command.ahead, t, context)
             s = replace(s, ahead_for=command.expected, ahead=command.ahead)
@@ -381,10 +381,7 @@ class DualArmController(LeafSystem):
 
     def _run(self, s: ControllerState, planned: Planned) -> ControllerState:
         """``planned`` after what each lane still has to do (its moves home, or nothing)."""
-        # what is left, its waits for the other lane counted from where that lane is now
-        rest = [tuple(replace(step, until=max(0, step.until - s.lanes[1 - k].index))
-                      if step.kind == "after" else step for step in lane.steps[lane.index:])
-                for k, lane in enumerate(s.lanes)]
+        rest = [lane.steps[lane.index:] for lane in s.lanes]
         lanes = []
         for k, lane in enumerate(s.lanes):
             shifted = tuple(replace(step, until=step.until + len(rest[1 - k]))
