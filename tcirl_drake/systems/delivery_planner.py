@@ -403,10 +403,7 @@ class DeliveryPlanner:
         if not tool or not tool.alone:
             return None
         steps = tuple(tool.steps)
-        grasp = next(i for i, step in enumerate(steps) if step.kind == "grasp")
-        stage = next((i for i, step in enumerate(steps) if i > grasp and step.kind == "move" and
-                      self._planner.tcp_pose(step.q, tool.arm).translation()[0] >= STAGE_X - 0.01),
-                     None)
+        stage = self._out_of_the_stack(steps, tool.arm)
         if stage is None or steps[stage - 1].kind != "move":
             return None
         waiting = q_start.copy()
@@ -480,16 +477,22 @@ class DeliveryPlanner:
         two would meet all the same, the controller's run-time check holds a move back."""
         k = ARMS.index(first_arm)
         first, second = lanes[k], lanes[1 - k]
-        grasp = next((i for i, step in enumerate(first) if step.kind == "grasp"), None)
-        left_stack = grasp is not None and next(
-            (i for i, step in enumerate(first) if i > grasp and step.kind == "move" and
-             self._planner.tcp_pose(step.q, first_arm).translation()[0] >= STAGE_X - 0.01), None)
+        left_stack = self._out_of_the_stack(first, first_arm)
         waits = [i for i, step in enumerate(second) if step.kind == "after"]
         if not left_stack or not waits or second[waits[-1]].until != len(first):
             return lanes
         second = second[:waits[-1]] + (replace(second[waits[-1]], until=left_stack + 1),) + \
             second[waits[-1] + 1:]
         return (first, second) if k == 0 else (second, first)
+
+    def _out_of_the_stack(self, steps, arm: str) -> int | None:
+        """The index of the first move after the grasp in ``steps`` that takes ``arm``'s TCP
+        to the staging line (x >= STAGE_X) with its object, or None."""
+        grasp = next((i for i, step in enumerate(steps) if step.kind == "grasp"), None)
+        if grasp is None:
+            return None
+        return next((i for i, step in enumerate(steps) if i > grasp and step.kind == "move" and
+                     self._planner.tcp_pose(step.q, arm).translation()[0] >= STAGE_X - 0.01), None)
 
     def _candidates(self, delivery: Delivery, q: np.ndarray, only: bool = False):
         """(arm, steps before its poses, the configuration they start from), in the order

@@ -199,8 +199,12 @@ class SimulatedHuman(LeafSystem):
                 + self._place(self.tool_hand, tool, (x, y, on_top)))
 
     def _home(self) -> list[HumanStep]:
-        return [HumanStep("move", h, self._home_q[3 * k:3 * k + 3] + self._shoulder[h], element="R-E")
-                for k, h in enumerate(HANDS)]
+        return [HumanStep("move", h, self._rest_palm(h), element="R-E") for h in HANDS]
+
+    def _rest_palm(self, hand: str) -> np.ndarray:
+        """Where ``hand``'s palm rests between placements."""
+        k = 3 * HANDS.index(hand)
+        return self._home_q[k:k + 3] + self._shoulder[hand]
 
     def _draw(self, purpose: int, turn: int) -> np.random.Generator:
         """The random source of one decision: fixed by the run's seed, what it is for, the
@@ -298,8 +302,7 @@ class SimulatedHuman(LeafSystem):
         may hold the next object out at the same place, in the middle)."""
         palm = self._palm_for(position)
         approach = palm + [TAKE_APPROACH, 0, 0]
-        k = 3 * HANDS.index(hand)
-        towards_rest = (self._home_q[k:k + 3] + self._shoulder[hand] - palm) * [1, 1, 0]
+        towards_rest = (self._rest_palm(hand) - palm) * [1, 1, 0]
         back = palm + TAKE_APPROACH * towards_rest / max(np.linalg.norm(towards_rest), 1e-9)
         return [HumanStep("move", hand, approach, element="R-B"), HumanStep("move", hand, palm, element="R-B"),
                 HumanStep("move", hand, palm, element="G1A"), HumanStep("grasp", hand, object_id=object_id),
