@@ -231,7 +231,7 @@ class PlanningModel:
         if held:
             self._carry(arm, held)
         try:
-            if self.checker.CheckEdgeCollisionFree(a, b):
+            if self.checker.CheckEdgeCollisionFreeParallel(a, b):
                 return Clearance(math.inf)
             return self._closest(a, b, arm, held) if measure else Clearance(-math.inf)
         finally:
@@ -254,9 +254,9 @@ class PlanningModel:
                 {self._carried[("left", o)].index() for o in held[:1] if o}
             right = {b.index() for b in self._arm_bodies["right"]} | \
                 {self._carried[("right", o)].index() for o in held[1:] if o}
-            for q in qs:
-                full = self.full_q(q, objects=False)
-                if self.checker.CheckConfigCollisionFree(full):
+            fulls = [self.full_q(q, objects=False) for q in qs]
+            for full, free in zip(fulls, self.checker.CheckConfigsCollisionFree(fulls)):
+                if free:
                     continue
                 clearance = self.checker.CalcRobotClearance(full, 2 * MIN_CLEARANCE)
                 for a, b, distance in zip(clearance.robot_indices(), clearance.other_indices(),
@@ -281,9 +281,9 @@ class PlanningModel:
         if held:
             mine.add(self._carried[(arm, held)].index())
         best = Clearance(math.inf)
-        for s in np.linspace(0.0, 1.0, samples):
-            q = a + s * (b - a)
-            if self.checker.CheckConfigCollisionFree(q):    # fast, no gradients
+        qs = [a + s * (b - a) for s in np.linspace(0.0, 1.0, samples)]
+        for q, free in zip(qs, self.checker.CheckConfigsCollisionFree(qs)):   # no gradients
+            if free:
                 continue
             clearance = self.checker.CalcRobotClearance(q, 2 * MIN_CLEARANCE)
             for robot, other, distance in zip(clearance.robot_indices(), clearance.other_indices(),
