@@ -588,23 +588,3 @@ def test_a_person_with_the_part_sets_it_down_before_the_fastener_comes(scene):
     s = context.get_abstract_state(0).get_value()
     assert s.held == (None, None) and s.index == len(s.steps)
     assert human.GetOutputPort("desired_state").Eval(context)[:6] == pytest.approx(HOME)
-
-
-def test_a_person_with_the_part_waits_while_an_arm_is_on_its_way_with_the_fastener(scene):
-    """An arm carrying the fastener across the desk: the person holds on to the part (its
-    hand would cross the arm's path to the cell) until the arm stops; an arm waiting with
-    it over the stack is not on its way, and the person sets the part down."""
-    from tcirl_drake.systems.simulated_human import HumanState
-    part, tool, goal = "part_blue_square_1", "fastener_square_1", 9
-    human, simulator, context = _after_two_placements(scene, (tool, None), {})
-    context.get_mutable_abstract_state(0).set_value(
-        HumanState(q=HOME.copy(), held=(None, part), goal=goal))
-    poses, t = human.GetInputPort("body_poses"), 0.0
-    for k in range(100):                                  # 2 s on its way, at 5 cm/s
-        t = round(t + 0.02, 6)
-        poses.FixValue(context, _poses(scene, moved={tool: (0.01 + 0.001 * k, 0.11, 0.18)}))
-        simulator.AdvanceTo(t)
-        assert human.GetOutputPort("desired_state").Eval(context)[3:6] == pytest.approx(HOME[3:])
-    assert context.get_abstract_state(0).get_value().part_down is None
-    simulator.AdvanceTo(t + 1.0)                          # now it waits, over the stack
-    assert context.get_abstract_state(0).get_value().part_down == (goal, part)

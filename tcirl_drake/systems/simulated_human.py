@@ -286,12 +286,8 @@ class SimulatedHuman(LeafSystem):
         offer, seen = self._offered(poses, context, dict(s.seen), t)
         s = replace(s, seen=tuple(seen.items()))
         part = s.held[HANDS.index(self.part_hand)]
-        # not while an arm is on its way with an object: the hand would cross its path
-        # (a part carried to its cell met an arm bringing the fastener, in Table III's
-        # process 3 L on 2 x 5); an arm waiting with it, over the stack, is not on its way
-        coming = any(since == t for _, since in seen.values())
         if s.goal is not None and part is not None and s.held[HANDS.index(self.tool_hand)] is None \
-                and (offer is None or self._scene.objects[offer[0]].is_part) and not coming:
+                and (offer is None or self._scene.objects[offer[0]].is_part):
             return self._set_part_down(s, poses, part, t)
         if offer is None:
             robot_busy = any(o is not None for o in self._robot.Eval(context))
