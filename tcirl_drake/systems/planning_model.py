@@ -243,8 +243,9 @@ class PlanningModel:
     def arms_apart(self, qs, held: tuple[str | None, str | None] = (None, None)) -> Clearance:
         """The closest the two arms (each with what it carries, ``held`` for left and
         right) come to each other over ``qs``: YuMi configurations at the same instants
-        of both arms' motions. The first one closer than MIN_CLEARANCE is returned (so a
-        refused check stops early); ``inf`` when every instant keeps clear. Objects, the
+        of both arms' motions, screened together on both cores. The first one closer
+        than MIN_CLEARANCE is returned (distances are measured only up to it); ``inf``
+        when every instant keeps clear. Objects, the
         desk and the robot's body are the planning's business, not this check's."""
         for arm, o in zip(ARM_SIDE, held):
             if o:
