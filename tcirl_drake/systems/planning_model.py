@@ -245,8 +245,8 @@ class PlanningModel:
         right) come to each other over ``qs``: YuMi configurations at the same instants
         of both arms' motions, screened together on both cores. The first one closer
         than MIN_CLEARANCE is returned (distances are measured only up to it); ``inf``
-        when every instant keeps clear. Objects, the
-        desk and the robot's body are the planning's business, not this check's."""
+        when every instant keeps clear. Objects, the desk and the robot's body are the
+        planning's business, not this check's."""
         for arm, o in zip(ARM_SIDE, held):
             if o:
                 self._carry(arm, o)
