@@ -231,7 +231,7 @@ class PlanningModel:
         if held:
             self._carry(arm, held)
         try:
-            if self.checker.CheckEdgeCollisionFreeParallel(a, b):
+            if self.checker.CheckEdgeCollisionFree(a, b):
                 return Clearance(math.inf)
             return self._closest(a, b, arm, held) if measure else Clearance(-math.inf)
         finally:
@@ -243,10 +243,9 @@ class PlanningModel:
     def arms_apart(self, qs, held: tuple[str | None, str | None] = (None, None)) -> Clearance:
         """The closest the two arms (each with what it carries, ``held`` for left and
         right) come to each other over ``qs``: YuMi configurations at the same instants
-        of both arms' motions, screened together on both cores. The first one closer
-        than MIN_CLEARANCE is returned (distances are measured only up to it); ``inf``
-        when every instant keeps clear. Objects, the desk and the robot's body are the
-        planning's business, not this check's."""
+        of both arms' motions. The first one closer than MIN_CLEARANCE is returned (so a
+        refused check stops early); ``inf`` when every instant keeps clear. Objects, the
+        desk and the robot's body are the planning's business, not this check's."""
         for arm, o in zip(ARM_SIDE, held):
             if o:
                 self._carry(arm, o)
@@ -255,9 +254,9 @@ class PlanningModel:
                 {self._carried[("left", o)].index() for o in held[:1] if o}
             right = {b.index() for b in self._arm_bodies["right"]} | \
                 {self._carried[("right", o)].index() for o in held[1:] if o}
-            fulls = [self.full_q(q, objects=False) for q in qs]
-            for full, free in zip(fulls, self.checker.CheckConfigsCollisionFree(fulls)):
-                if free:
+            for q in qs:
+                full = self.full_q(q, objects=False)
+                if self.checker.CheckConfigCollisionFree(full):
                     continue
                 clearance = self.checker.CalcRobotClearance(full, 2 * MIN_CLEARANCE)
                 for a, b, distance in zip(clearance.robot_indices(), clearance.other_indices(),
@@ -282,9 +281,9 @@ class PlanningModel:
         if held:
             mine.add(self._carried[(arm, held)].index())
         best = Clearance(math.inf)
-        qs = [a + s * (b - a) for s in np.linspace(0.0, 1.0, samples)]
-        for q, free in zip(qs, self.checker.CheckConfigsCollisionFree(qs)):   # no gradients
-            if free:
+        for s in np.linspace(0.0, 1.0, samples):
+            q = a + s * (b - a)
+            if self.checker.CheckConfigCollisionFree(q):    # fast, no gradients
                 continue
             clearance = self.checker.CalcRobotClearance(q, 2 * MIN_CLEARANCE)
             for robot, other, distance in zip(clearance.robot_indices(), clearance.other_indices(),
