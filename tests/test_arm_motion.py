@@ -7,7 +7,8 @@ import pytest
 from tcirl_drake.systems.arm_motion import ACCELERATION_LIMIT, TCP_SPEED_LIMIT
 from tcirl_drake.systems.arm_planner import top_down
 from tcirl_drake.systems.delivery_planner import Step, handover_point, ready_point
-from tcirl_drake.systems.dual_arm_controller import SLOW_SPEED, ControllerState, Lane
+from tcirl_drake.systems.dual_arm_controller import (SLOW_SPEED, STOP_DISTANCE, ControllerState,
+                                                     Lane)
 from tcirl_drake.workcell.scenario import load_scenario
 from tcirl_drake.workcell.simulation import delivery_controller
 from tcirl_drake.workcell.station import build_station
@@ -375,6 +376,23 @@ def _controller_alone(station, fetch_ahead=False):
     return controller, simulator, context, {i.id: i for i in station.stock}
 
 
+def _person_holds(station, controller, context, held):
+    """The person holds ``held`` (left hand, right hand): the tracker says so, and
+    ``body_poses`` has each of those objects up in the air on the person's side, not on its
+    slot (the arms stop for what the person holds)."""
+    from pydrake.math import RigidTransform
+    plant = station.plant
+    poses = list(plant.get_body_poses_output_port().Eval(
+        plant.GetMyContextFromRoot(station.create_context())))
+    for k, object_id in enumerate(held):
+        if object_id is not None:
+            model = plant.GetModelInstanceByName(object_id)
+            body = plant.get_body(plant.GetBodyIndices(model)[0])
+            poses[body.index()] = RigidTransform([1.2, 0.3 - 0.6 * k, 1.0])
+    controller.GetInputPort("body_poses").FixValue(context, poses)
+    controller.GetInputPort("human_holds").FixValue(context, tuple(held))
+
+
 def _delivery_of(stock):
     from tcirl_drake.learning.assistance import Delivery
 
@@ -411,7 +429,6 @@ def test_the_controller_alone_drives_the_moving_arm_and_names_what_each_gripper_
     part, tool = "part_blue_square_1", "fastener_square_1"
     controller.GetInputPort("command").FixValue(context, PolicyCommand((), 11, Assistance(
         11, delivery(part, "right"), delivery(tool, "left"))))
-    holds = controller.GetInputPort("human_holds")
     desired, grasp = controller.GetOutputPort("desired_state"), controller.GetOutputPort("grasp")
     q_before, taken, grasped, moved, t = desired.Eval(context)[:18].copy(), set(), {}, set(), 0.0
     while t < 40.0 and len(taken) < 2:
@@ -432,7 +449,8 @@ def test_the_controller_alone_drives_the_moving_arm_and_names_what_each_gripper_
                 grasped[s.held[k]] = arm
                 _grasped_above_its_slot(controller, stock, s.held[k], s.q, arm)
         taken |= {o.object_id for o in s.offers if o is not None}
-        holds.FixValue(context, tuple(o if o in taken else None for o in (tool, part)))
+        _person_holds(station, controller, context,
+                      tuple(o if o in taken else None for o in (tool, part)))
     assert set(grasped) == {part, tool}
     assert moved == {("left", "right").index(arm) for arm in grasped.values()}
 
@@ -446,7 +464,7 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
     from tcirl_drake.learning.assistance import Assistance
     from tcirl_drake.systems.policy import PolicyCommand
     controller, simulator, context, stock = _controller_alone(station, fetch_ahead=True)
-    holds, delivery = controller.GetInputPort("human_holds"), _delivery_of(stock)
+    delivery = _delivery_of(stock)
     first_ids, ahead_ids = ("fastener_square_1", "part_blue_square_1"), \
         ("fastener_square_2", "part_blue_square_2")              # (left hand, right hand)
     command = controller.GetInputPort("command")
@@ -464,7 +482,8 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
             command.FixValue(context, PolicyCommand((8,), None))
         # the person takes each object of the first step as soon as it is held out
         taken |= offered & set(first_ids)
-        holds.FixValue(context, tuple(o if o in taken else None for o in first_ids))
+        _person_holds(station, controller, context,
+                      tuple(o if o in taken else None for o in first_ids))
         picked |= {o for o in s.held if o is not None}
         for k, arm in enumerate(("left", "right")):
             if refuted_at is not None and previous[k] in ahead_ids and s.held[k] is None:
@@ -480,3 +499,63 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
     for object_id, (q, arm) in released.items():
         _grasped_above_its_slot(controller, stock, object_id, q, arm)
 
+
+
+def _moving_past_a_held_object(station, poses, held_by_person):
+    """The controller alone, its left arm moving from the ready pose to a handover pose,
+    part_blue_square_1 lying on its TCP's path halfway (the person holding it or not).
+    Returns (controller, simulator, context, body_poses, the motion)."""
+    from pydrake.math import RigidTransform
+    from tcirl_drake.systems.policy import PolicyCommand
+    controller, simulator, context, _ = _controller_alone(station)
+    _, ready, _, handover, _ = poses
+    motion = controller._retimer.motion(ready, handover)
+    ts, points = _tcp_path(controller, motion, "left")
+    body_poses = list(controller.GetInputPort("body_poses").Eval(context))
+    part = station.plant.GetBodyByName("part_blue_square",
+                                       station.plant.GetModelInstanceByName("part_blue_square_1"))
+    body_poses[part.index()] = RigidTransform(points[len(points) // 2])
+    controller.GetInputPort("body_poses").FixValue(context, body_poses)
+    controller.GetInputPort("command").FixValue(context, PolicyCommand((), None))
+    controller.GetInputPort("human_holds").FixValue(
+        context, ("part_blue_square_1", None) if held_by_person else (None, None))
+    simulator.Initialize()
+    context.SetAbstractState(0, ControllerState(
+        handled=(), lanes=(Lane((Step("move", "left", handover),), motion=motion), Lane()),
+        q=ready, progress_t=context.get_time()))
+    return controller, simulator, context, body_poses, motion
+
+
+def test_the_arms_stop_short_of_what_the_person_holds_and_go_on_when_it_has_moved(station, poses):
+    def closest(controller, simulator, context, until):
+        nearest, t = np.inf, context.get_time()
+        while t < until:
+            t = round(t + 0.02, 6)
+            simulator.AdvanceTo(t)
+            s = context.get_abstract_state(0).get_value()
+            q, _ = controller._reference(s, tuple(lane.progress for lane in s.lanes))
+            controller._clearance.observe(controller.GetInputPort("body_poses").Eval(context))
+            nearest = min(nearest, controller._clearance.robot_to(
+                q, ["part_blue_square_1"]).signed)
+        return nearest, context.get_abstract_state(0).get_value()
+
+    # lying there, nobody holding it: the plan's business, not the stop's (it goes through)
+    run = _moving_past_a_held_object(station, poses, held_by_person=False)
+    nearest, s = closest(*run[:3], until=run[4].duration + 0.5)
+    assert nearest < 0.0 and s.lanes[0].done and run[0].stops(run[2]) == ()
+
+    # in the person's hand: both motions stop short of it, for as long as it stays
+    controller, simulator, context, body_poses, motion = run = \
+        _moving_past_a_held_object(station, poses, held_by_person=True)
+    nearest, s = closest(controller, simulator, context, until=motion.duration + 2.0)
+    assert STOP_DISTANCE - 0.005 < nearest < 0.1 and not s.lanes[0].done and s.rate == 0.0
+    (since, what, lasted), = controller.stops(context)
+    assert what == "part_blue_square_1" and lasted > 1.5
+    # the hand moves on: the motion goes on to its end, and the stop is kept
+    original = station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context()))
+    controller.GetInputPort("body_poses").FixValue(context, original)
+    _, s = closest(controller, simulator, context, until=context.get_time() + motion.duration)
+    assert s.lanes[0].done and s.stopped is None
+    assert [(w, round(d, 1)) for _, w, d in controller.stops(context)] == \
+        [("part_blue_square_1", round(lasted, 1))]

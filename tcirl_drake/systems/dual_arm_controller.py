@@ -20,6 +20,10 @@ played back slower, at the same rate, so the time base stays the one that was ch
 while a moving TCP is within NEAR_HAND + SLOW_MARGIN of a palm, at most SLOW_SPEED (the
 safety monitor's limit is 0.25 m/s within NEAR_HAND).
 
+Around what the person holds, both motions stop (a protective stop, kept in ``stops``)
+while an arm would close within STOP_DISTANCE of it, and go on when the person's hand has
+moved on: the plans see the objects where they lay, not the hand's path.
+
 An arm holding an object out lets go on its own once the person has it (an ``offer``).
 When the person does something else during a delivery (the observed placements change),
 the arms put back what they hold and go home, then it plans afresh.
@@ -70,6 +74,14 @@ SLOW_MARGIN = 0.08               # m
 SLOW_SPEED = 0.8 * NEAR_HAND_SPEED
 ARMS_CHECK_STEP = 0.02           # s between the instants at which the arms are checked apart
 ARMS_RETRY = 0.1                 # s between checks of a held-back move while the other arm moves
+# Speed and separation monitoring (after ISO/TS 15066): both motions stop while, STOP_AHEAD
+# seconds from now at the speed they go, an arm (or what it carries) would be within
+# STOP_DISTANCE of an object the person holds and closer than now; they go on when the
+# person's hand has moved on (the hand's path is the person's, not known to the plan). The
+# look-ahead is what the arm covers in five 20 ms updates: the stop comes sooner the faster
+# it goes, and the PD's lag behind the reference is inside it.
+STOP_DISTANCE = 0.03             # m
+STOP_AHEAD = 0.1                 # s
 
 
 @dataclass(frozen=True)
@@ -119,6 +131,8 @@ class ControllerState(Immutable):
     ahead: Assistance | None = None
     aheads: tuple[tuple[float, int, bool], ...] = ()   # (t, location, prediction held)
     fastest: tuple[tuple[float, int, float, float], ...] = ()  # (t, location, left s, right s)
+    stopped: tuple[float, str] | None = None   # (since, the object) a protective stop under way
+    stops: tuple[tuple[float, str, float], ...] = ()   # (t, the object the person held, s)
 
 
 def _same(outcome, ahead: Assistance) -> bool:
@@ -212,6 +226,15 @@ class DualArmController(LeafSystem):
         for (neither the other arm nor the slow-down near the person): the robot's share
         of the step's lower bound."""
         return self._now(context).fastest
+
+    def stops(self, context) -> tuple[tuple[float, str, float], ...]:
+        """Each protective stop (both arms) for an object in the person's hands: (t, the
+        object, s). One still under way counts up to the context's time."""
+        s = self._now(context)
+        if s.stopped is None:
+            return s.stops
+        since, what = s.stopped
+        return s.stops + ((since, what, round(context.get_time() - since, 3)),)
 
     def _lane_time(self, q: np.ndarray, k: int, steps) -> float:
         """Arm k's time for ``steps`` from q: its moves as the controller plays them, plus
@@ -352,7 +375,45 @@ class DualArmController(LeafSystem):
             s = self._plan(s, command.ahead, t, context)
             s = replace(s, ahead_for=command.expected, ahead=command.ahead)
         s = self._advance(s, t, context)
-        state.get_mutable_abstract_state(self._state).set_value(replace(s, rate=self._rate(s, context)))
+        rate = self._rate(s, context)
+        s = self._protective_stop(s, t, rate, context)
+        state.get_mutable_abstract_state(self._state).set_value(
+            replace(s, rate=0.0 if s.stopped is not None else rate))
+
+    def _protective_stop(self, s: ControllerState, t: float, rate: float, context
+                         ) -> ControllerState:
+        """Start, keep or end the stop of both motions for what the person holds (see
+        STOP_DISTANCE); ``rate``: how fast they would be played back otherwise."""
+        near = self._closing_on(s, rate * STOP_AHEAD, context)
+        if near is not None and s.stopped is None:
+            return replace(s, stopped=(t, near))
+        if near is None and s.stopped is not None:
+            since, what = s.stopped
+            return replace(s, stopped=None, stops=s.stops + ((since, what, round(t - since, 3)),))
+        return s
+
+    def _closing_on(self, s: ControllerState, ahead: float, context) -> str | None:
+        """The object in the person's hands that a moving arm is closing on within
+        STOP_DISTANCE (as the motions have it ``ahead`` seconds further on), if any. An
+        object an arm holds itself (being handed over) does not count."""
+        if self._clearance is None or not self._poses.HasValue(context) or \
+                all(lane.motion is None for lane in s.lanes):
+            return None
+        holds = [o for o in self._human.Eval(context) if o is not None and o not in s.held]
+        if not holds:
+            return None
+        self._clearance.observe(self._poses.Eval(context))
+        progress = tuple(lane.progress for lane in s.lanes)
+        later = tuple(p + ahead if lane.motion is not None else p
+                      for p, lane in zip(progress, s.lanes))
+        distances = []
+        for at in (progress, later):
+            q, _ = self._reference(s, at)
+            for k in range(2):
+                q[self._finger_q[k]] = s.fingers[k]
+            distances.append(self._clearance.robot_to(q, holds, s.held))
+        now, then = distances
+        return then.what if then.signed < STOP_DISTANCE and then.signed < now.signed else None
 
     def _plan(self, s: ControllerState, assistance: Assistance, t: float, context) -> ControllerState:
         """``assistance`` planned from where the arms are going and queued after what each

@@ -272,6 +272,31 @@ class PlanningModel:
                 if o:
                     self._carry(arm, None, previous=o)
 
+    def robot_to(self, q: np.ndarray, objects, held: tuple[str | None, str | None] = (None, None)
+                 ) -> Clearance:
+        """The signed distance between the YuMi's arms at q (each gripper with what it
+        carries, ``held`` for left and right) and the nearest of ``objects`` where they
+        were last seen (``inf``: none of them given). Exact pair queries on the planning
+        model's own context, about a millisecond: fast enough for the controller to ask
+        every update."""
+        objects = [o for o in objects if o in self._bodies and o not in held]
+        if not objects:
+            return Clearance(math.inf)
+        plant = self.plant
+        plant.SetPositions(self._context, self.full_q(q))
+        query = plant.get_geometry_query_input_port().Eval(self._context)
+        robot = [g for arm, o in zip(ARM_SIDE, held)
+                 for body in self._arm_bodies[arm] + ([self._carried[(arm, o)]] if o else [])
+                 for g in plant.GetCollisionGeometriesForBody(body)]
+        best = Clearance(math.inf)
+        for o in objects:
+            for b in plant.GetCollisionGeometriesForBody(self._bodies[o]):
+                for a in robot:
+                    signed = query.ComputeSignedDistancePairClosestPoints(a, b).distance
+                    if signed < best.signed:
+                        best = Clearance(float(signed), o, float(signed))
+        return best
+
     def _closest(self, a: np.ndarray, b: np.ndarray, arm: str, held: str | None) -> Clearance:
         """The nearest approach of ``arm`` along a move the edge test refused, sampled at
         the checker's step: each distance with the padding it was held to taken off and

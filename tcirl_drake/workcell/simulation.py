@@ -73,6 +73,11 @@ class Workcell:
         """Each step fetched ahead: (t, location, whether the prediction held)."""
         return self.controller.aheads(self.controller.GetMyContextFromRoot(self.context))
 
+    def arm_stops(self) -> tuple:
+        """Each protective stop of both arms for an object in the person's hands:
+        (t, object, s)."""
+        return self.controller.stops(self.controller.GetMyContextFromRoot(self.context))
+
     def arm_fastest(self) -> tuple:
         """Each assistance planned: (t, location, the left lane's and the right lane's
         time at the speed limits, nothing waited for)."""
