@@ -559,3 +559,63 @@ def test_the_arms_stop_short_of_what_the_person_holds_and_go_on_when_it_has_move
     assert s.lanes[0].done and s.stopped is None
     assert [(w, round(d, 1)) for _, w, d in controller.stops(context)] == \
         [("part_blue_square_1", round(lasted, 1))]
+
+
+def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(station):
+    """The controller alone: the step for cell 11 goes through the middle, the part first.
+    The person takes the part and sets it down on cell 11 before the fastener is held out:
+    the observed placements change, but to what this step was for, so the fastener still
+    comes and nothing is put back."""
+    from tcirl_drake.learning.assistance import Assistance
+    from tcirl_drake.systems.policy import PolicyCommand
+    controller, simulator, context, stock = _controller_alone(station)
+    delivery = _delivery_of(stock)
+    part, tool = "part_red_square_1", "fastener_square_1"
+    command = controller.GetInputPort("command")
+    command.FixValue(context, PolicyCommand((), 11, Assistance(
+        11, delivery(part, "right"), delivery(tool, "left"))))
+    taken, placed_at, returning, t = set(), None, False, 0.0
+    while t < 40.0:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        returning |= s.returning
+        taken |= {o.object_id for o in s.offers if o is not None}
+        if placed_at is None and part in taken and part not in s.held:
+            placed_at = t                          # the part lies on cell 11 now
+            command.FixValue(context, PolicyCommand((11,), None))
+        _person_holds(station, controller, context, (
+            tool if tool in taken else None, part if part in taken and placed_at is None else None))
+        if tool in taken and s.held == (None, None) and all(lane.done for lane in s.lanes):
+            break
+    assert placed_at is not None and tool in taken, s.lanes
+    assert not returning and not s.notes.failures
+
+
+@pytest.mark.parametrize("other_still_hands_over", [True, False])
+def test_fetching_ahead_an_arm_waits_to_cross_to_the_half_of_an_arm_still_handing_over(
+        station, other_still_hands_over):
+    """The next step queued behind the one under way (fetching ahead): the left arm's next
+    object lies on the right arm's half. While the right arm still holds its object out
+    (its lane has more than moves home), the left arm's new steps wait for the right
+    arm's lane to be done, and the right arm's waits for the left are counted past that
+    wait; with only moves left it sets off at once. (Planned with the other arm at the
+    end of its lane, the two met on the way: each waited for the other for ever.)"""
+    from tcirl_drake.systems.delivery_planner import PlanNotes, Planned, Step
+    from tcirl_drake.systems.dual_arm_controller import ControllerState, Lane
+    controller, _, q = _from_the_ready_poses(station)
+    p = controller.planner
+    over = p.solve("left", top_down((0.01, -0.055, 0.05)), q).q       # the right arm's half
+    home = Step("move", "right", q)
+    rest = (Step("offer", "right", q, "part_red_square_1"), Step("wait_released", "right", q),
+            home) if other_still_hands_over else (home,)
+    s = ControllerState(lanes=(Lane(), Lane(rest)), q=q)
+    left = (Step("move", "left", over), Step("grasp", "left", over, "part_blue_hex_2"))
+    right = (Step("after", "right", until=2), Step("move", "right", q))
+    lanes = controller._run(s, Planned((left, right), PlanNotes())).lanes
+    if other_still_hands_over:
+        assert lanes[0].steps == (Step("after", "left", until=len(rest)),) + left
+        assert lanes[1].steps == rest + (Step("after", "right", until=3), right[1])
+    else:
+        assert lanes[0].steps == left
+        assert lanes[1].steps == rest + right

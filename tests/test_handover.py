@@ -257,9 +257,9 @@ def test_the_next_step_is_fetched_while_the_person_assembles(scenario):
     assert [o for _, o, _ in workcell.handovers] == [
         "part_blue_square_1", "fastener_square_1", "part_blue_square_2", "fastener_square_2"]
     planned = {o: t for t, o, _, _ in workcell.arm_notes().plans}
-    placed_11 = next(p.t for p in workcell.estimator.GetOutputPort("placements").Eval(
-        workcell.estimator.GetMyContextFromRoot(workcell.context)) if p.location == 11)
-    # planned while the person was still assembling at 11 (each part here lies on the
-    # other arm's half of the stack, so that arm first tucks back out of the way)
-    assert planned["part_blue_square_2"] < placed_11
+    handed = {o: t for t, o, _ in workcell.handovers}
+    # planned while the person was still assembling at 11: before they had its fastener
+    # (each part here lies on the other arm's half of the stack, so that arm first tucks
+    # back out of the way)
+    assert planned["part_blue_square_2"] < handed["fastener_square_1"]
     assert workcell.held == set()

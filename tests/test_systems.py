@@ -5,7 +5,7 @@ import pytest
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
-from tcirl_drake.learning.assistance import NoAssistance
+from tcirl_drake.learning.assistance import Assistance, NoAssistance
 from tcirl_drake.learning.model import END, extend_task_model, learn_task_model
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator, TaskState
 from tcirl_drake.systems.hand_tracking import HandTrackingSensor
@@ -170,6 +170,27 @@ def test_policy_replans_from_the_observed_state_and_stock(scene, paper_extended)
     command = policy.GetOutputPort("command").Eval(context)
     assert command.prediction == first.prediction >= 6        # the lower half is blue
     assert isinstance(command.outcome, NoAssistance) and "colour blue" in command.outcome.reason
+
+
+def test_policy_does_not_offer_again_a_fastener_held_out_for_a_part_already_placed(
+        scene, paper_extended):
+    """The person set the part for 9 down before taking its fastener, which a gripper still
+    holds out: that fastener is not among those the policy chooses from for the next step.
+    Once every placed part has its fastener, a fastener in a gripper (fetched ahead) is."""
+    held = "fastener_square_2"
+    gone = {k: (0.3, 0.0, 0.5) for k, o in scene.objects.items() if o.is_tool and k != held}
+    policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES)
+    context = policy.CreateDefaultContext()
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={
+        **gone, held: (0.15, 0.0, 0.20)}))
+    policy.GetInputPort("robot_grasp").FixValue(context, (held, None))
+    parts = ((11, "part_blue_square_1"), (10, "part_blue_hex_1"), (9, "part_blue_square_2"))
+    tools = ((11, "fastener_square_1"), (10, "fastener_hex_1"))
+    for fastener_on_9, offered in ((None, False), ("fastener_square_3", True)):
+        policy.GetInputPort("task_state").FixValue(context, TaskState(
+            (11, 10, 9), parts, tools + ((9, fastener_on_9),)))
+        outcome = policy.GetOutputPort("command").Eval(context).outcome
+        assert (isinstance(outcome, Assistance) and outcome.tool.object_id == held) == offered
 
 
 def test_estimator_attaches_a_fastener_put_on_later(scene):
@@ -426,16 +447,18 @@ def test_a_hand_backs_out_of_a_handover_level_not_up_into_the_gripper(scene, hel
     human.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={part: held_out}))
     human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
     human.GetInputPort("robot_grasp").FixValue(context, (None, part))
-    heights, t = [], 0.0
+    heights, t, take = [], 0.0, None
     while t < 5.0:
         t = round(t + 0.02, 6)
         simulator.AdvanceTo(t)
+        steps = context.get_abstract_state(0).get_value().steps
         right_palm = shoulders["right"] + human.GetOutputPort("desired_state").Eval(context)[3:6]
-        if human.GetOutputPort("grasp").Eval(context)[1] == part:
-            heights.append(right_palm[2])
-        if len(heights) > 25:                      # half a second after the grasp
+        if take is not None and steps is not take:     # backed out (then it sets the part down)
             break
-    assert len(heights) > 25
+        if human.GetOutputPort("grasp").Eval(context)[1] == part:
+            take = steps
+            heights.append(right_palm[2])
+    assert len(heights) > 10
     grasped_at = held_out[2] + 0.005                # the palm over the object it holds
     assert max(heights) - grasped_at < 0.01
 
@@ -459,13 +482,17 @@ def test_a_hand_that_took_an_object_in_the_middle_clears_the_middle_for_the_othe
     where the other hand reaches in for the second."""
     part, middle = "part_blue_square_1", (0.15, 0.0, 0.20)
     human, simulator, context = _after_two_placements(scene, (None, part), {part: middle})
-    palms, t = [], 0.0
-    while t < 5.0 and len(palms) < 60:          # until 1.2 s after the grasp
+    palms, t, take = [], 0.0, None
+    while t < 5.0:                              # from the grasp until it has backed out
         t = round(t + 0.02, 6)
         simulator.AdvanceTo(t)
+        steps = context.get_abstract_state(0).get_value().steps
+        if take is not None and steps is not take:
+            break
         if human.GetOutputPort("grasp").Eval(context)[1] == part:
+            take = steps
             palms.append(SHOULDERS["right"] + human.GetOutputPort("desired_state").Eval(context)[3:6])
-    assert len(palms) == 60
+    assert len(palms) > 10
     grasped_at = np.asarray(middle) + HAND_HOLD_OFFSET       # the palm over the object
     backed_out = palms[-1]
     assert np.linalg.norm(backed_out - grasped_at) == pytest.approx(0.10, abs=0.01)
@@ -525,3 +552,39 @@ def test_a_person_about_to_place_waits_for_an_arm_in_the_way(scene, arm_leaves):
         assert right_palm() == pytest.approx(home_palm)
         simulator.AdvanceTo(ARM_PATIENCE_S + 0.5)
     assert np.linalg.norm(right_palm() - home_palm) > 0.02      # on its way to the cell
+
+
+def test_a_person_with_the_part_sets_it_down_before_the_fastener_comes(scene):
+    """The part taken from the robot and the fastener not yet held out (the middle
+    handovers come one after the other): the person puts the part on its cell, then takes
+    the fastener once it is held out and puts it on the part, rather than stand holding
+    the part."""
+    from tcirl_drake.systems.simulated_human import HumanState
+    part, tool, goal, middle = "part_blue_square_1", "fastener_square_1", 9, (0.15, 0.0, 0.20)
+    human, simulator, context = _after_two_placements(scene, (None, None), {})
+    context.get_mutable_abstract_state(0).set_value(
+        HumanState(q=HOME.copy(), held=(None, part), goal=goal))
+    x, y, _ = PLACEMENT.cell_centre(GRID, goal)
+    lowest, t = np.inf, 0.0
+    while t < 4.0 and human.GetOutputPort("grasp").Eval(context)[1] is not None:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        palm = SHOULDERS["right"] + human.GetOutputPort("desired_state").Eval(context)[3:6]
+        lowest = min(lowest, palm[2])
+        assert human.GetOutputPort("grasp").Eval(context)[0] is None
+    s = context.get_abstract_state(0).get_value()
+    assert s.held == (None, None) and s.part_down == (goal, part) and goal in s.placed
+    assert palm[:2] == pytest.approx(np.array([x, y]) + HAND_HOLD_OFFSET[:2], abs=1e-6)
+    assert lowest == pytest.approx(REST + 0.001 + HAND_HOLD_OFFSET[2], abs=1e-3)   # set down
+    human.GetInputPort("robot_grasp").FixValue(context, (tool, None))
+    human.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={tool: middle}))
+    while t < 12.0 and context.get_abstract_state(0).get_value().part_down is not None:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+    s = context.get_abstract_state(0).get_value()
+    assert s.part_down is None and s.held == (tool, None) and s.goal is None
+    human.GetInputPort("robot_grasp").FixValue(context, (None, None))    # the robot let go
+    simulator.AdvanceTo(t + 6.0)                               # onto the part, and home
+    s = context.get_abstract_state(0).get_value()
+    assert s.held == (None, None) and s.index == len(s.steps)
+    assert human.GetOutputPort("desired_state").Eval(context)[:6] == pytest.approx(HOME)

@@ -138,6 +138,17 @@ class _Observer:
     def _close(self, placed) -> None:
         step = self.open_step
         step.wanted = placed[len(step.placed_before)]
+        self._score(step)
+        self.open_step = None
+
+    def score_again(self) -> None:
+        """Score every closed step with all the handovers of the run: a step closes when
+        its part is placed, and the person may take its fastener after that."""
+        for step in self.record.steps:
+            if step.wanted is not None:
+                self._score(step)
+
+    def _score(self, step: AssistStep) -> None:
         parts = dict(self.workcell.task_state().parts)
         if isinstance(step.outcome, Assistance):
             offered = step.outcome
@@ -149,7 +160,6 @@ class _Observer:
                 offered.part.kind, offered.tool.kind)
             step.part_hand_correct = handed.get(offered.part.object_id) == f"human_{person.part_hand}"
             step.tool_hand_correct = handed.get(offered.tool.object_id) == f"human_{person.tool_hand}"
-        self.open_step = None
 
 
 @dataclass
@@ -282,6 +292,7 @@ def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
 
     result = run(workcell, finished, grid.n * SECONDS_PER_PLACEMENT, chunk=0.05, progress=watch)
     timing.add(result)
+    observer.score_again()
     if result["failed"]:
         record.stopped_reason = result["failed"]
     if meshcat is not None:

@@ -25,14 +25,16 @@ while an arm would close within STOP_DISTANCE of it, and go on when the person's
 moved on: the plans see the objects where they lay, not the hand's path.
 
 An arm holding an object out lets go on its own once the person has it (an ``offer``).
-When the person does something else during a delivery (the observed placements change),
-the arms put back what they hold and go home, then it plans afresh.
+When the person does something else during a delivery (the observed placements change
+to anything but this step's location placed: the person sets the part down before taking
+its fastener), the arms put back what they hold and go home, then it plans afresh.
 
-Fetching ahead (``fetch_ahead``): once both objects of a step are in the person's hands,
-the arms fetch the command's ``ahead`` assistance (the step after, if the person places
-as predicted) and hold it out while the person is still assembling. (Fetching it as soon
-as each arm is done with the step under way, queued after what the other still does,
-stalled paper_4x3: each arm waiting for the other, one of them holding a part.) When the
+Fetching ahead (``fetch_ahead``): once both objects of a step are off the stack, the arms
+fetch the command's ``ahead`` assistance (the step after, if the person places as
+predicted), queued after what each still has to do, and hold it out while the person is
+still assembling. An arm whose next object lies on the other arm's half first waits for
+that arm to finish while it still hands an object over (without that wait, paper_4x3
+stalled: each arm waiting for the other, one of them holding a part). When the
 placement the estimator then sees is the predicted one, and the policy's assistance for it
 is the same (location, kinds and hands), the delivery under way is that assistance;
 otherwise the arms put back what they fetched ahead and deliver what the policy now says.
@@ -115,6 +117,7 @@ class Lane(Immutable):
 @dataclass(frozen=True)
 class ControllerState(Immutable):
     handled: tuple[int, ...] | None = None         # the placed-state last planned for
+    location: int | None = None                    # the location that plan delivers to
     lanes: tuple[Lane, Lane] = (Lane(), Lane())
     progress_t: float = 0.0
     rate: float = 1.0                              # motion seconds per second from progress_t
@@ -360,17 +363,21 @@ class DualArmController(LeafSystem):
         if s.ahead_for is not None and command.placed != s.handled:
             held = command.placed == s.ahead_for and _same(command.outcome, s.ahead)
             s = replace(s, ahead_for=None, ahead=None, handled=command.placed if held else s.handled,
+                        location=s.ahead.location if held else s.location,
                         aheads=s.aheads + ((t, s.ahead.location, held),))
         busy = not all(lane.done for lane in s.lanes)
-        if busy and not s.returning and command.placed != s.handled and not self._homeward(s):
+        # the person setting down the part of the step under way, before taking its
+        # fastener, is not doing something else
+        as_planned = command.placed in (s.handled, self._after_step(s))
+        if busy and not s.returning and not as_planned and not self._homeward(s):
             s = self._abort(s, t, self._observe(context))
         elif not busy and s.returning:
-            s = replace(s, returning=False, handled=None)
+            s = replace(s, returning=False, handled=None, location=None)
         homeward = self._homeward(s)      # the next plan starts where the arms are going
         if homeward and command.placed != s.handled and isinstance(command.outcome, Assistance):
             s = self._plan(s, command.outcome, t, context)
-            s = replace(s, handled=command.placed)
-        elif self._fetch_ahead and homeward and command.placed == s.handled and \
+            s = replace(s, handled=command.placed, location=command.outcome.location)
+        elif self._fetch_ahead and self._all_picked(s) and command.placed == s.handled and \
                 command.ahead is not None and s.ahead_for is None:
             s = self._plan(s, command.ahead, t, context)
             s = replace(s, ahead_for=command.expected, ahead=command.ahead)
@@ -425,6 +432,18 @@ class DualArmController(LeafSystem):
         return self._run(replace(s, fastest=s.fastest + (fastest,)), planned)
 
     @staticmethod
+    def _after_step(s: ControllerState) -> tuple[int, ...] | None:
+        """The placed-state once the step under way is placed."""
+        return None if s.handled is None or s.location is None else s.handled + (s.location,)
+
+    @staticmethod
+    def _all_picked(s: ControllerState) -> bool:
+        """Both objects of the delivery under way are off the stack (held, held out or
+        with the person) and none is being put back."""
+        return not s.returning and not any(step.kind == "grasp" for lane in s.lanes
+                                           for step in lane.steps[lane.index:])
+
+    @staticmethod
     def _homeward(s: ControllerState) -> bool:
         """Nothing left to do but moves (home): both objects are with the person, and no
         object is being put back."""
@@ -442,13 +461,31 @@ class DualArmController(LeafSystem):
 
     def _run(self, s: ControllerState, planned: Planned) -> ControllerState:
         """``planned`` after what each lane still has to do (its moves home, or nothing)."""
-        rest = [lane.steps[lane.index:] for lane in s.lanes]
+        # what is left, its waits for the other lane counted from where that lane is now
+        rest = [tuple(replace(step, until=max(0, step.until - s.lanes[1 - k].index))
+                      if step.kind == "after" else step for step in lane.steps[lane.index:])
+                for k, lane in enumerate(s.lanes)]
+        # An arm whose next object lies on the other arm's half waits until the other is
+        # done while that one still hands an object over: planned with the other arm at
+        # the end of its lane, it would meet it on its way there (each then waited for
+        # the other for ever, one with a part in its gripper, deep in the stack).
+        gate = [any(step.kind != "move" for step in rest[1 - k]) and
+                self._crosses_over(planned.lanes[k], k) for k in range(2)]
         lanes = []
         for k, lane in enumerate(s.lanes):
-            shifted = tuple(replace(step, until=step.until + len(rest[1 - k]))
+            offset = len(rest[1 - k]) + gate[1 - k]
+            shifted = tuple(replace(step, until=step.until + offset)
                             if step.kind == "after" else step for step in planned.lanes[k])
-            lanes.append(replace(lane, steps=rest[k] + shifted, index=0))
+            wait = (Step("after", ARMS[k], until=len(rest[1 - k])),) if gate[k] else ()
+            lanes.append(replace(lane, steps=rest[k] + wait + shifted, index=0))
         return replace(s, lanes=tuple(lanes), notes=s.notes + planned.notes)
+
+    def _crosses_over(self, steps, k: int) -> bool:
+        """Arm k grasps something in ``steps`` on the other arm's half of the stack."""
+        side = 1.0 if ARMS[k] == "left" else -1.0
+        return any(step.kind == "grasp" and
+                   side * self._planner.tcp_pose(step.q, ARMS[k]).translation()[1] < -0.01
+                   for step in steps)
 
     def _abort(self, s: ControllerState, t: float, person_holds=()) -> ControllerState:
         """The observed state moved on during a delivery (the person did something else):

@@ -2,7 +2,8 @@
 
 Inputs ``task_state`` (from the AssemblyStateEstimator), ``body_poses`` (which objects
 still lie on their stack slots, i.e. the stock) and, optionally, ``robot_grasp`` (what the
-robot's grippers hold: still the robot's to give, so stock, where they came from). Output ``command`` (abstract
+robot's grippers hold: still the robot's to give, so stock, where they came from; not a
+fastener held out for a part the person has already set down). Output ``command`` (abstract
 PolicyCommand): for the observed state, the predicted next location (eq. 23) and the
 assistance for it (Sec. IV-B: part and its arm, fastener and its arm, the hand for each),
 or why there is none, from what the robot believes after the placements it has observed
@@ -139,5 +140,15 @@ class TcirlPolicy(LeafSystem):
 
     def _calc(self, context, output):
         holds = self._robot.Eval(context) if self._robot.HasValue(context) else ()
-        output.set_value(self.command_for(self._task.Eval(context),
-                                          self.stock(self._poses.Eval(context), holds)))
+        task = self._task.Eval(context)
+        output.set_value(self.command_for(task, self.stock(self._poses.Eval(context),
+                                                           self._uncommitted(task, holds))))
+
+    def _uncommitted(self, task: TaskState, robot_holds) -> tuple:
+        """What the grippers hold less the fasteners still to go on parts already placed
+        (the person sets a part down before taking its fastener): one such fastener per
+        placed part without one."""
+        missing = sum(tool is None for _, tool in task.tools)
+        tools = [o for o in robot_holds if o is not None and self._scene.objects[o].is_tool]
+        committed = set(tools[:missing])
+        return tuple(o for o in robot_holds if o not in committed)

@@ -12,10 +12,12 @@ Its decisions come from its scenario style, never from the learned model:
 - teaching, and the first ``human_first`` placements of the collaboration: it fetches
   both objects from the stack itself;
 - afterwards it waits for the robot to hold an object out at a handover pose and takes it
-  with the hand it uses for that kind of object; with part and fastener in hand it places
-  them (the fastener on the part) where *it* wants to work next. A part that does not
-  fit there is refused (left in the gripper, listed in ``refused``) and the person fetches
-  a fitting part and fastener from the stack instead.
+  with the hand it uses for that kind of object, and places it where *it* wants to work
+  next: with the part in hand and the fastener not yet held out, it sets the part down on
+  its cell, then takes the fastener and puts it on; with both in hand, the part and then
+  the fastener on it. A part that does not fit there is refused (left in the gripper,
+  listed in ``refused``) and the person fetches a fitting part and fastener from the
+  stack instead.
 
 Every motion of a hand is one MTM-1 element (reach, grasp, move, position, release; see
 mtm1.py) and takes the element's time: the hand follows the element's path (over the
@@ -92,6 +94,7 @@ class HumanState(Immutable):
     goal: int | None = None               # the location being worked on
     seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects: (last position, still since)
     waiting_since: float | None = None         # holding one object, waiting for the other
+    part_down: tuple[int, str] | None = None   # (location, part) set down, its fastener to come
     arm_in_the_way_since: float | None = None  # both in hand, waiting for an arm to move away
     mistakes: tuple[tuple[float, int], ...] = ()              # (t, location) wrong part placed
     deviations: tuple[tuple[float, int, int], ...] = ()       # (t, style's location, chosen)
@@ -261,6 +264,8 @@ class SimulatedHuman(LeafSystem):
                     return replace(s, arm_in_the_way_since=since)
             return replace(s, steps=tuple(placing + self._home()), index=0,
                            placed=s.placed + (s.goal,), goal=None, arm_in_the_way_since=None)
+        if s.part_down is not None:
+            return self._fastener_for_part_down(s, poses, context, t)
         location = self._style.next_location(self._grid, placed)
         if location is None:
             return s
@@ -280,6 +285,10 @@ class SimulatedHuman(LeafSystem):
             return self._fetch_both(s, poses, chosen, turn)
         offer, seen = self._offered(poses, context, dict(s.seen), t)
         s = replace(s, seen=tuple(seen.items()))
+        part = s.held[HANDS.index(self.part_hand)]
+        if s.goal is not None and part is not None and s.held[HANDS.index(self.tool_hand)] is None \
+                and (offer is None or self._scene.objects[offer[0]].is_part):
+            return self._set_part_down(s, poses, part, t)
         if offer is None:
             robot_busy = any(o is not None for o in self._robot.Eval(context))
             return self._maybe_fetch_missing(s, poses, location, t, robot_busy)
@@ -295,6 +304,51 @@ class SimulatedHuman(LeafSystem):
             return self._fetch_both(s, poses, location, len(placed))
         return replace(s, steps=tuple(self._taking(hand, object_id, position)), index=0,
                        goal=location)
+
+    def _set_part_down(self, s: HumanState, poses, part: str, t: float) -> HumanState:
+        """With the part in hand and its fastener not yet held out, put the part on its
+        cell now and take the fastener when it comes: a worker does not stand holding a
+        part while the robot brings the fastener (the middle handovers come one after the
+        other)."""
+        x, y, _ = self._placement.cell_centre(self._grid, s.goal)
+        placing = self._place(self.part_hand, part, (x, y, self._rest[part] + 0.001))
+        if self._arm_in_the_way(s.q, placing[:-2], poses):
+            since = t if s.arm_in_the_way_since is None else s.arm_in_the_way_since
+            if t - since < ARM_PATIENCE_S:
+                return replace(s, arm_in_the_way_since=since)
+        # the part hand stays over the cell until the fastener is in the other hand or
+        # the robot has none to hold out: the person model moves one hand at a time, so a
+        # move home first would hold back the reach for the fastener
+        return replace(s, steps=tuple(placing), index=0, placed=s.placed + (s.goal,),
+                       part_down=(s.goal, part), arm_in_the_way_since=None)
+
+    def _fastener_for_part_down(self, s: HumanState, poses, context, t: float) -> HumanState:
+        """The part is on its cell: put the fastener on it once in hand; until then take
+        a fastener held out (nothing else), or fetch one if the robot brings none."""
+        location, part = s.part_down
+        tool = s.held[HANDS.index(self.tool_hand)]
+        rest = self._rest_palm(self.part_hand)
+        part_hand_home = [] if np.linalg.norm(self._palm(s.q, self.part_hand) - rest) < 1e-3 \
+            else [HumanStep("move", self.part_hand, rest, element="R-E")]
+        if tool is not None:        # the part hand out of the way, then the fastener on
+            x, y, _ = self._placement.cell_centre(self._grid, location)
+            on_top = self._rest[part] + (self._rest[part] - 0.001) + self._rest[tool] + 0.002
+            placing = self._place(self.tool_hand, tool, (x, y, on_top))
+            if self._arm_in_the_way(s.q, part_hand_home + placing[:-2], poses):
+                since = t if s.arm_in_the_way_since is None else s.arm_in_the_way_since
+                if t - since < ARM_PATIENCE_S:
+                    return replace(s, arm_in_the_way_since=since)
+            return replace(s, steps=tuple(part_hand_home + placing + self._home()), index=0,
+                           goal=None, part_down=None, waiting_since=None, arm_in_the_way_since=None)
+        offer, seen = self._offered(poses, context, dict(s.seen), t)
+        s = replace(s, seen=tuple(seen.items()))
+        if offer is not None and self._scene.objects[offer[0]].is_tool:
+            return replace(s, steps=tuple(self._taking(self.tool_hand, *offer)), index=0,
+                           waiting_since=None)
+        if part_hand_home:          # nothing held out yet: the part hand goes home
+            return replace(s, steps=tuple(part_hand_home), index=0)
+        robot_busy = any(o is not None for o in self._robot.Eval(context))
+        return self._maybe_fetch_missing(s, poses, location, t, robot_busy)
 
     def _taking(self, hand: str, object_id: str, position) -> list[HumanStep]:
         """Taking an object held out at ``position``: in front of it, to it, grasp, and back
@@ -340,7 +394,8 @@ class SimulatedHuman(LeafSystem):
                              robot_busy: bool) -> HumanState:
         """Holding one object, with the robot carrying nothing for PATIENCE_S: fetch the
         other one (the robot could not bring it)."""
-        holding = [o for o in s.held if o is not None]
+        holding = [o for o in s.held if o is not None] or \
+            ([s.part_down[1]] if s.part_down is not None else [])
         if len(holding) != 1 or robot_busy:
             return replace(s, waiting_since=None)
         if s.waiting_since is None:
