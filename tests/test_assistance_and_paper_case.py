@@ -37,6 +37,31 @@ def test_nearest_arm_and_part_are_paired(paper_model):
     assert out.part.distance == pytest.approx(((0.05 ** 2) + 0.2 ** 2) ** 0.5)
 
 
+def test_a_preferred_pair_is_the_nearest_of_those_preferred_and_none_leaves_the_papers_choice(
+        paper_model):
+    """``prefer`` (the robot's faster pairs) picks among the pairs it accepts, nearest
+    first; when it accepts none, or without it, the choice is the paper's."""
+    blue_hex, blue_sq = PartKind.of(shape="hex", colour="blue"), PartKind.of(shape="square", colour="blue")
+    stock = _stock(("near_blue", blue_sq, (0.0, 0.25, 0.0)),
+                   ("far_blue", blue_hex, (0.0, -0.5, 0.0)),
+                   ("sq_tool_l", ToolKind("square"), (0.0, 0.3, 0.0)),
+                   ("hex_tool_near", ToolKind("hex"), (0.0, 0.3, 0.0)),
+                   ("hex_tool_far", ToolKind("hex"), (0.0, 0.45, 0.0)))
+    c = (paper_model.c_loc, paper_model.model.c_obj, paper_model.model.c_hand, stock, HOMES)
+    asked = []
+
+    def on_two_halves(part, part_hand, tool, tool_hand):
+        asked.append((part.id, part_hand, tool.id, tool_hand))
+        return part.position[1] * tool.position[1] < 0
+    papers = generate_assistance(9, *c)
+    assert (papers.part.object_id, papers.tool.object_id) == ("near_blue", "sq_tool_l")
+    out = generate_assistance(9, *c, prefer=on_two_halves)
+    assert (out.part.object_id, out.part.arm) == ("far_blue", "right")
+    assert (out.tool.object_id, out.tool.arm) == ("hex_tool_near", "left")
+    assert ("far_blue", "right", "hex_tool_far", "left") in asked   # the hands come with the pair
+    assert generate_assistance(9, *c, prefer=lambda *pair: False) == papers
+
+
 def test_exhausted_stock_is_a_typed_outcome(paper_model):
     red = PartKind.of(shape="hex", colour="red")
     blue = PartKind.of(shape="hex", colour="blue")

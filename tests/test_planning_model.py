@@ -341,3 +341,20 @@ def test_objects_on_the_far_halves_go_by_both_arms_at_once_one_after_the_other_i
     assert wait.until == released + 2 and right[released + 1].kind == "move"
     backed_out = planner.tcp_pose(right[released + 1].q, "right").translation()
     assert backed_out[0] < FAR_SIDE[0] - 0.02
+
+
+def test_a_pair_goes_by_both_arms_at_once_unless_both_lie_on_one_arms_half():
+    """The policy's preference (``both_arms_at_once``) follows ``plan_assistance``: the
+    part for the right hand goes by the left arm (+y half), the fastener for the left hand
+    by the right arm (-y half); the middle line belongs to both halves."""
+    from types import SimpleNamespace
+    from tcirl_drake.systems.delivery_planner import both_arms_at_once
+
+    def at(y):
+        return SimpleNamespace(position=(0.05, y, 0.01))
+    assert both_arms_at_once(at(0.11), "right", at(-0.165), "left")      # each on its own
+    assert both_arms_at_once(at(-0.11), "right", at(0.165), "left")      # through the middle
+    assert both_arms_at_once(at(0.0), "right", at(0.22), "left")
+    assert not both_arms_at_once(at(0.055), "right", at(0.22), "left")   # one arm, in turn
+    assert not both_arms_at_once(at(-0.055), "right", at(-0.22), "left")
+    assert not both_arms_at_once(at(0.11), "right", at(-0.165), "right")  # one hand's arm

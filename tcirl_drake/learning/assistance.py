@@ -9,12 +9,17 @@ choice is deterministic. A part is preferred when its fastener is still in stock
 
 What cannot be served is a typed outcome, not an exception: NoAssistance says which
 location and what is missing.
+
+Beyond the paper, a caller that knows its robot can pass ``prefer``: a test of a part and
+fastener pair (with the hands they would go to) that the robot delivers faster, for
+instance both arms at once. The pair is then the nearest, by the same distances, among the
+pairs it prefers, if there is one; without ``prefer`` the choice is the paper's.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -62,9 +67,35 @@ def _nearest(items: list[StockItem], arm_homes: Mapping[str, tuple]) -> tuple[St
     return best[1], best[2], best[3]
 
 
+# (part, its hand, fastener, its hand) -> the robot delivers this pair faster
+PairPreference = Callable[[StockItem, str, StockItem, str], bool]
+
+
+def _preferred_pair(parts: list[StockItem], c_obj: ObjectConstraints, c_hand: HandConstraints,
+                    stock: Stock, arm_homes: Mapping[str, tuple], prefer: PairPreference
+                    ) -> tuple[StockItem, StockItem] | None:
+    """The nearest part and fastener pair that ``prefer`` accepts: part first by its
+    distance to the nearer arm, then the fastener by its own."""
+    def nearest_d(item):
+        return min(float(np.linalg.norm(np.subtract(item.position, arm_homes[arm]))) for arm in ARMS)
+    best = None
+    for p_order, part in enumerate(parts):
+        tool_kind = c_obj.tool_for(part.kind)
+        hands = c_hand.hands_for(part.kind, tool_kind)
+        if hands is None:
+            continue
+        for t_order, tool in enumerate(stock.tools()):
+            if tool.kind == tool_kind and prefer(part, hands[0], tool, hands[1]):
+                key = (round(nearest_d(part), 9), p_order, round(nearest_d(tool), 9), t_order)
+                if best is None or key < best[0]:
+                    best = (key, part, tool)
+    return None if best is None else best[1:]
+
+
 def generate_assistance(location: int, c_loc: LocationConstraints, c_obj: ObjectConstraints,
                         c_hand: HandConstraints, stock: Stock,
-                        arm_homes: Mapping[str, tuple]) -> Assistance | NoAssistance:
+                        arm_homes: Mapping[str, tuple], prefer: PairPreference | None = None
+                        ) -> Assistance | NoAssistance:
     label = c_loc.grid.label(location)
     missing_arms = [arm for arm in ARMS if arm not in arm_homes]
     if missing_arms:
@@ -84,10 +115,11 @@ def generate_assistance(location: int, c_loc: LocationConstraints, c_obj: Object
         tools = ", ".join(sorted({c_obj.tool_for(p.kind).name for p in with_tool}))
         return NoAssistance(location, f"the fasteners for the parts that fit location {label} "
                                       f"({tools}) are used up")
-    part, part_arm, part_distance = _nearest(in_stock, arm_homes)
+    pair = prefer and _preferred_pair(in_stock, c_obj, c_hand, stock, arm_homes, prefer)
+    part, part_arm, part_distance = _nearest([pair[0]] if pair else in_stock, arm_homes)
     tool_kind = c_obj.tool_for(part.kind)
     tool, tool_arm, tool_distance = _nearest(
-        [t for t in stock.tools() if t.kind == tool_kind], arm_homes)
+        [pair[1]] if pair else [t for t in stock.tools() if t.kind == tool_kind], arm_homes)
     hands = c_hand.hands_for(part.kind, tool_kind)
     if hands is None:
         return NoAssistance(location, f"no hand preference was learned for {part.kind.name} "

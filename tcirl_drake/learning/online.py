@@ -111,10 +111,11 @@ class Belief:
     def predict(self, placed: Sequence[int]) -> int:
         return self.planner.choose_after(placed)
 
-    def assist(self, location: int, stock: Stock, arm_homes: Mapping[str, tuple]
-               ) -> Assistance | NoAssistance:
+    def assist(self, location: int, stock: Stock, arm_homes: Mapping[str, tuple],
+               prefer=None) -> Assistance | NoAssistance:
+        """Sec. IV-B for ``location`` (``prefer``: see ``generate_assistance``)."""
         return generate_assistance(location, self.c_loc, self.c_obj, self.c_hand, stock,
-                                   arm_homes)
+                                   arm_homes, prefer)
 
 
 class OnlineLearner:

@@ -78,7 +78,23 @@ def _on_its_side(delivery: Delivery) -> bool:
     """The object lies on its arm's half of the stack (or on the middle line). An arm
     fetching from the column next to it on the other half, alongside the other arm,
     stalled a Table III run: each arm waiting for the other, one holding a part."""
-    return np.sign(ready_point(delivery.arm)[1]) * delivery.position[1] >= -0.01
+    return _on_the_half_of(delivery.arm, delivery.position)
+
+
+def _on_the_half_of(arm: str, position) -> bool:
+    return np.sign(ready_point(arm)[1]) * position[1] >= -0.01
+
+
+def both_arms_at_once(part, part_hand: str, tool, tool_hand: str) -> bool:
+    """A part and fastener (stock items) that ``plan_assistance`` delivers with both arms
+    at once: each on the half of its hand's arm, or each on the other's (through the
+    middle). A pair on one half goes by one arm, the objects one after the other: a step
+    about twice as long. (The policy's ``prefer``; see ``generate_assistance``.)"""
+    part_arm, tool_arm = hand_side_arm(part_hand), hand_side_arm(tool_hand)
+    if part_arm == tool_arm:
+        return False
+    return (_on_the_half_of(part_arm, part.position) and _on_the_half_of(tool_arm, tool.position)) \
+        or (_on_the_half_of(tool_arm, part.position) and _on_the_half_of(part_arm, tool.position))
 
 
 def ready_point(arm: str) -> tuple[float, float, float]:

@@ -58,9 +58,12 @@ class PolicyCommand(Immutable):
 
 class TcirlPolicy(LeafSystem):
     def __init__(self, model: ExtendedTaskModel, scene: SceneIndex,
-                 arm_homes: Mapping[str, tuple], human_first: int = 2):
+                 arm_homes: Mapping[str, tuple], human_first: int = 2, prefer=None):
+        """``prefer``: the part and fastener pairs the robot delivers faster (see
+        ``generate_assistance``); None: the paper's choice."""
         super().__init__()
         self._model, self._scene, self._homes, self._first = model, scene, dict(arm_homes), human_first
+        self._prefer = prefer
         self._memo: dict = {}
         self._promised: dict = {}   # (placed, parts, tools) -> the ``ahead`` given for it
         self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
@@ -135,7 +138,7 @@ class TcirlPolicy(LeafSystem):
                 belief = self._model.believe(self.observations(task))
                 prediction = belief.predict(list(task.placed))
                 self._memo[key] = (prediction, None if prediction == END else
-                                   belief.assist(prediction, stock, self._homes))
+                                   belief.assist(prediction, stock, self._homes, self._prefer))
         return self._memo[key]
 
     def _calc(self, context, output):

@@ -107,6 +107,9 @@ class CollaborationConfig:
     # fetch the step after the predicted one while the person assembles (off: the arms
     # then move while the person's hands do, and the plans leave the person out)
     fetch_ahead: bool = False
+    # among the part and fastener pairs that fit, take the nearest one both arms can fetch at
+    # once, if there is one (off: the paper's nearest part and nearest fastener)
+    pair_for_both_arms: bool = True
 
 
 @dataclass
