@@ -36,6 +36,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from tcirl_drake.systems.assembly_state import TaskState
+from tcirl_drake.models.yumi import TCP_OFFSET
 from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.motion import Motion
 from tcirl_drake.systems.mtm1 import element_s
@@ -68,8 +69,8 @@ OFFER_CLEAR_OF_STACK = 0.04       # this far in front of the stack's front row (
 PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
                                   # how long to wait for the other object
 ARM_CLEARANCE = 0.12              # a hand about to place keeps its palm and what it holds
-                                  # this far from the robot's forearms, wrists and grippers
-                                  # (points along them, m) ...
+                                  # this far from the robot's forearms, wrists, grippers and
+                                  # fingers (points along them, m) ...
 ARM_PATIENCE_S = 3.0              # ... waiting for an arm in the way at most this long
 
 
@@ -442,7 +443,11 @@ class SimulatedHuman(LeafSystem):
         the arms have gone on."""
         points = []
         for chain in self._scene.arm_chains:
+            # the bodies' origins along the arm, then the fingertips (the TCP): a part set
+            # down on a cell behind a handover pose met the fingers of the gripper that had
+            # just let go of it, 14 cm from the gripper's base
             along = [poses[body].translation() for body in chain]
+            along.append(poses[chain[-1]].multiply(np.array([0.0, 0.0, TCP_OFFSET])))
             points += along + [(a + b) / 2 for a, b in zip(along, along[1:])]
         if not points:
             return False
