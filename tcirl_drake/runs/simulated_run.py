@@ -96,7 +96,11 @@ def _placement_progress(progress, label: str, total: int):
 @dataclass
 class _Observer:
     """Builds Table I rows while the collaboration runs: one row per state the robot
-    assisted from, closed when the person's next placement is observed."""
+    assisted from, closed when the person's next placement is observed. A row's assistance
+    is the policy's until the arms take it up: the person may set a step's part down while
+    the arms still deliver its fastener, and the policy's choice for the new state can
+    change before the arms are free (the stock, the hands seen), so the first one is not
+    necessarily what was delivered."""
 
     workcell: Workcell
     record: CollaborationRecord
@@ -113,6 +117,10 @@ class _Observer:
             self._close(placed)
             if self.marker is not None:
                 self.marker.hide(t)
+        step = self.open_step
+        if step is not None and command.placed == step.placed_before == placed and \
+                command.prediction == step.predicted and not self._taken_up(workcell, placed):
+            step.outcome = command.outcome
         if command.prediction is not None and command.placed == placed and \
                 placed not in self.commands:
             self.commands[placed] = command
@@ -124,6 +132,11 @@ class _Observer:
                     self.marker.show(command.prediction, t)
             if isinstance(command.outcome, NoAssistance):
                 self.record.stopped_reason = command.outcome.reason + self._strays(workcell)
+
+    @staticmethod
+    def _taken_up(workcell: Workcell, placed) -> bool:
+        controller = workcell.controller
+        return controller.planned_for(controller.GetMyContextFromRoot(workcell.context)) == placed
 
     @staticmethod
     def _strays(workcell: Workcell) -> str:

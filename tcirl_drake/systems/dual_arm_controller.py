@@ -257,6 +257,10 @@ class DualArmController(LeafSystem):
         s = self._now(context)
         return tuple(target or held for target, held in zip(s.targets, s.held))
 
+    def planned_for(self, context) -> tuple[int, ...] | None:
+        """The placed-state whose assistance the arms deliver (or delivered last)."""
+        return self._now(context).handled
+
     def idle(self, context) -> bool:
         """No delivery under way (and nothing being put back)."""
         return all(lane.done for lane in self._now(context).lanes)
