@@ -501,9 +501,10 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
 
 
 
-def _moving_past_a_held_object(station, poses, held_by_person):
+def _moving_past(station, poses, in_the_way):
     """The controller alone, its left arm moving from the ready pose to a handover pose,
-    part_blue_square_1 lying on its TCP's path halfway (the person holding it or not).
+    halfway along its TCP's path ``in_the_way``: part_blue_square_1 lying there ("part")
+    or in the person's hand ("held part"), or the person's left palm ("palm").
     Returns (controller, simulator, context, body_poses, the motion)."""
     from pydrake.math import RigidTransform
     from tcirl_drake.systems.policy import PolicyCommand
@@ -512,13 +513,16 @@ def _moving_past_a_held_object(station, poses, held_by_person):
     motion = controller._retimer.motion(ready, handover)
     ts, points = _tcp_path(controller, motion, "left")
     body_poses = list(controller.GetInputPort("body_poses").Eval(context))
-    part = station.plant.GetBodyByName("part_blue_square",
-                                       station.plant.GetModelInstanceByName("part_blue_square_1"))
-    body_poses[part.index()] = RigidTransform(points[len(points) // 2])
+    if in_the_way == "palm":
+        body = station.plant.GetBodyByName("left_hand")
+    else:
+        body = station.plant.GetBodyByName("part_blue_square",
+                                           station.plant.GetModelInstanceByName("part_blue_square_1"))
+    body_poses[body.index()] = RigidTransform(points[len(points) // 2])
     controller.GetInputPort("body_poses").FixValue(context, body_poses)
     controller.GetInputPort("command").FixValue(context, PolicyCommand((), None))
     controller.GetInputPort("human_holds").FixValue(
-        context, ("part_blue_square_1", None) if held_by_person else (None, None))
+        context, ("part_blue_square_1", None) if in_the_way == "held part" else (None, None))
     simulator.Initialize()
     context.SetAbstractState(0, ControllerState(
         handled=(), lanes=(Lane((Step("move", "left", handover),), motion=motion), Lane()),
@@ -526,28 +530,31 @@ def _moving_past_a_held_object(station, poses, held_by_person):
     return controller, simulator, context, body_poses, motion
 
 
-def test_the_arms_stop_short_of_what_the_person_holds_and_go_on_when_it_has_moved(station, poses):
-    def closest(controller, simulator, context, until):
-        nearest, t = np.inf, context.get_time()
-        while t < until:
-            t = round(t + 0.02, 6)
-            simulator.AdvanceTo(t)
-            s = context.get_abstract_state(0).get_value()
-            q, _ = controller._reference(s, tuple(lane.progress for lane in s.lanes))
-            controller._clearance.observe(controller.GetInputPort("body_poses").Eval(context))
-            nearest = min(nearest, controller._clearance.robot_to(
-                q, ["part_blue_square_1"]).signed)
-        return nearest, context.get_abstract_state(0).get_value()
+def _closest_approach(controller, simulator, context, until, what):
+    """Run the controller alone until ``until``; the nearest its arms came to ``what``
+    (object ids; the palms are always measured), and its last state."""
+    nearest, t = np.inf, context.get_time()
+    while t < until:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        q, _ = controller._reference(s, tuple(lane.progress for lane in s.lanes))
+        controller._clearance.observe(controller.GetInputPort("body_poses").Eval(context))
+        nearest = min(nearest, controller._clearance.robot_to(q, what).signed)
+    return nearest, context.get_abstract_state(0).get_value()
 
+
+def test_the_arms_stop_short_of_what_the_person_holds_and_go_on_when_it_has_moved(station, poses):
+    part = ["part_blue_square_1"]
     # lying there, nobody holding it: the plan's business, not the stop's (it goes through)
-    run = _moving_past_a_held_object(station, poses, held_by_person=False)
-    nearest, s = closest(*run[:3], until=run[4].duration + 0.5)
+    run = _moving_past(station, poses, "part")
+    nearest, s = _closest_approach(*run[:3], until=run[4].duration + 0.5, what=part)
     assert nearest < 0.0 and s.lanes[0].done and run[0].stops(run[2]) == ()
 
     # in the person's hand: both motions stop short of it, for as long as it stays
     controller, simulator, context, body_poses, motion = run = \
-        _moving_past_a_held_object(station, poses, held_by_person=True)
-    nearest, s = closest(controller, simulator, context, until=motion.duration + 2.0)
+        _moving_past(station, poses, "held part")
+    nearest, s = _closest_approach(controller, simulator, context, motion.duration + 2.0, part)
     assert STOP_DISTANCE - 0.005 < nearest < 0.1 and not s.lanes[0].done and s.rate == 0.0
     (since, what, lasted), = controller.stops(context)
     assert what == "part_blue_square_1" and lasted > 1.5
@@ -555,10 +562,17 @@ def test_the_arms_stop_short_of_what_the_person_holds_and_go_on_when_it_has_move
     original = station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context()))
     controller.GetInputPort("body_poses").FixValue(context, original)
-    _, s = closest(controller, simulator, context, until=context.get_time() + motion.duration)
+    _, s = _closest_approach(controller, simulator, context, context.get_time() + motion.duration, part)
     assert s.lanes[0].done and s.stopped is None
     assert [(w, round(d, 1)) for _, w, d in controller.stops(context)] == \
         [("part_blue_square_1", round(lasted, 1))]
+
+
+def test_the_arms_stop_short_of_the_persons_palm(station, poses):
+    controller, simulator, context, _, motion = _moving_past(station, poses, "palm")
+    nearest, s = _closest_approach(controller, simulator, context, motion.duration + 1.0, [])
+    assert STOP_DISTANCE - 0.005 < nearest < 0.1 and not s.lanes[0].done and s.rate == 0.0
+    assert s.stopped[1] == "the person's left hand"
 
 
 def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(station):

@@ -20,9 +20,9 @@ played back slower, at the same rate, so the time base stays the one that was ch
 while a moving TCP is within NEAR_HAND + SLOW_MARGIN of a palm, at most SLOW_SPEED (the
 safety monitor's limit is 0.25 m/s within NEAR_HAND).
 
-Around what the person holds, both motions stop (a protective stop, kept in ``stops``)
-while an arm would close within STOP_DISTANCE of it, and go on when the person's hand has
-moved on: the plans see the objects where they lay, not the hand's path.
+Around the person's palms and what they hold, both motions stop (a protective stop, kept
+in ``stops``) while an arm would close within STOP_DISTANCE of them, and go on when the
+hand has moved on: the plans see the objects where they lay, not the hand's path.
 
 An arm holding an object out lets go on its own once the person has it (an ``offer``).
 When the person does something else during a delivery (the observed placements change
@@ -78,7 +78,7 @@ ARMS_CHECK_STEP = 0.02           # s between the instants at which the arms are 
 ARMS_RETRY = 0.1                 # s between checks of a held-back move while the other arm moves
 # Speed and separation monitoring (after ISO/TS 15066): both motions stop while, STOP_AHEAD
 # seconds from now at the speed they go, an arm (or what it carries) would be within
-# STOP_DISTANCE of an object the person holds and closer than now; they go on when the
+# STOP_DISTANCE of a palm or an object the person holds and closer than now; they go on when the
 # person's hand has moved on (the hand's path is the person's, not known to the plan). The
 # look-ahead is what the arm covers in five 20 ms updates: the stop comes sooner the faster
 # it goes, and the PD's lag behind the reference is inside it.
@@ -404,15 +404,13 @@ class DualArmController(LeafSystem):
         return s
 
     def _closing_on(self, s: ControllerState, ahead: float, context) -> str | None:
-        """The object in the person's hands that a moving arm is closing on within
-        STOP_DISTANCE (as the motions have it ``ahead`` seconds further on), if any. An
-        object an arm holds itself (being handed over) does not count."""
+        """The person's palm, or the object in the person's hands, that a moving arm is
+        closing on within STOP_DISTANCE (as the motions have it ``ahead`` seconds further
+        on), if any. An object an arm holds itself (being handed over) does not count."""
         if self._clearance is None or not self._poses.HasValue(context) or \
                 all(lane.motion is None for lane in s.lanes):
             return None
         holds = [o for o in self._human.Eval(context) if o is not None and o not in s.held]
-        if not holds:
-            return None
         self._clearance.observe(self._poses.Eval(context))
         progress = tuple(lane.progress for lane in s.lanes)
         later = tuple(p + ahead if lane.motion is not None else p

@@ -1,17 +1,20 @@
 """PlanningModel: the workcell as the robot's planner sees it, on Drake's planning stack.
 
 One ``RobotDiagram`` (``RobotDiagramBuilder``) built from the station's own model
-directives, less the person (whose hands move, and are the safety monitor's and the speed
-limit's business), and one ``SceneGraphCollisionChecker`` on it. Every collision question
-of the planning goes to that checker: whether an IK solution is clear, whether a
-joint-space move is, and, for a move that is not, how close it comes and to what.
+directives, and one ``SceneGraphCollisionChecker`` on it. Every collision question of the
+planning goes to that checker: whether an IK solution is clear, whether a joint-space move
+is, and, for a move that is not, how close it comes and to what. The person's palms are in
+the model but out of the checker's questions (filtered, and far below the desk in its q):
+plans are made for where the hands will not be; only ``robot_to``, the protective stop's
+question, measures the arms against the palms where they were last seen.
 
 Paddings (the clearance a check demands): MIN_CLEARANCE between the two arms, between an
 arm and the robot's body, and between the robot and every object and the desk;
 -SELF_TOUCH between an arm's own links that the model does not filter; 0 between the arm
 and the object it is about to grasp (``allowance``).
 
-The checker's q holds the YuMi's 18 positions and 7 for each free object. The objects sit
+The checker's q holds the YuMi's 18 positions, 7 for each free object and 3 for each of
+the person's hands. The objects sit
 where the station's ``body_poses`` last showed them (``observe``); an object the plan must
 not count on (the person holds it, or it is being carried) is put far below the desk for
 the check. What a gripper carries is added to the gripper as collision shapes
@@ -76,24 +79,20 @@ def arm_of(body_name: str) -> str | None:
     return None
 
 
-def planning_directives(all_directives: ModelDirectives) -> ModelDirectives:
-    """The station's directives without the person."""
-    def is_person(d):
-        return (d.add_model is not None and d.add_model.name == "human") or \
-            (d.add_weld is not None and d.add_weld.child.startswith("human::"))
-    return ModelDirectives(directives=[d for d in all_directives.directives if not is_person(d)])
-
-
 class PlanningModel:
     def __init__(self, directives: ModelDirectives, stock: Stock,
-                 grasp_offsets: dict[str, RigidTransform], station_bodies: dict[str, int]):
+                 grasp_offsets: dict[str, RigidTransform], station_bodies: dict[str, int],
+                 station_hands: dict[str, int] | None = None):
         """``directives``: the station's (see ``station.directives``); ``grasp_offsets``:
         object id -> where it sits in a gripper's base frame; ``station_bodies``: object
-        id -> its body index in the station's plant (to read ``body_poses``)."""
+        id -> its body index in the station's plant (to read ``body_poses``);
+        ``station_hands``: "left"/"right" -> the person's hand bodies there (without them
+        ``robot_to`` does not measure the palms)."""
         self._station_bodies = station_bodies
+        self._station_hands = station_hands or {}
         builder = RobotDiagramBuilder(time_step=0.0)
         add_model_package(builder.parser())
-        ProcessModelDirectives(planning_directives(directives), builder.plant(), builder.parser())
+        ProcessModelDirectives(directives, builder.plant(), builder.parser())
         self._yumi = builder.plant().GetModelInstanceByName("yumi")
         carried = self._add_carried_bodies(builder, stock, grasp_offsets)
         self.diagram = builder.Build()
@@ -117,6 +116,19 @@ class PlanningModel:
         self._away = self._seen.copy()
         for o in self._bodies:
             self._away[self._object_q[o]] = self._free_body_q(o, AWAY)
+        # each palm's x, y, z slides, and where the palm is with them at 0
+        self._palms = {side: plant.GetBodyByName(f"{side}_hand") for side in ("left", "right")}
+        self._hand_q = {side: np.array([plant.GetJointByName(f"{side}_hand_{axis}").position_start()
+                                        for axis in "xyz"]) for side in self._palms}
+        zero = self._seen.copy()
+        for q in self._hand_q.values():
+            zero[q] = 0.0
+        plant.SetPositions(self._context, zero)
+        self._palm_at_zero = {side: body.EvalPoseInWorld(self._context).translation()
+                              for side, body in self._palms.items()}
+        self._palm_seen: dict[str, np.ndarray] = {}
+        for q in self._hand_q.values():
+            self._seen[q] = self._away[q] = AWAY.translation()
 
         self._names = {}
         for o, b in self._bodies.items():
@@ -147,6 +159,9 @@ class PlanningModel:
         filters = self.checker.GetFilteredCollisionMatrix().copy()
         robot_bodies = [body_index(b) for b in robot] + [body_index(b) for b in self._carried.values()]
         environment = [body_index(b) for b in self._bodies.values()] + [body_index(self._desk)]
+        for palm in self._palms.values():
+            for j in robot_bodies:
+                filters[body_index(palm), j] = filters[j, body_index(palm)] = 1
         for (arm, _), body in self._carried.items():
             i = body_index(body)
             others = {body_index(b) for b in self._arm_bodies["right" if arm == "left" else "left"]}
@@ -174,6 +189,8 @@ class PlanningModel:
             self._seen[self._object_q[o]] = self._free_body_q(o, X)
             if X.translation()[2] > LIFTED_M:
                 lifted.add(o)
+        for side, index in self._station_hands.items():
+            self._palm_seen[side] = body_poses[index].translation()
         return frozenset(lifted)
 
     def full_q(self, q: np.ndarray, without: frozenset[str] | set[str] = frozenset(),
@@ -275,26 +292,31 @@ class PlanningModel:
     def robot_to(self, q: np.ndarray, objects, held: tuple[str | None, str | None] = (None, None)
                  ) -> Clearance:
         """The signed distance between the YuMi's arms at q (each gripper with what it
-        carries, ``held`` for left and right) and the nearest of ``objects`` where they
-        were last seen (``inf``: none of them given). Exact pair queries on the planning
-        model's own context, about a millisecond: fast enough for the controller to ask
-        every update."""
+        carries, ``held`` for left and right) and the nearest of ``objects`` and the
+        person's palms, where they were last seen (``inf``: none of them). Exact pair
+        queries on the planning model's own context, about a millisecond: fast enough for
+        the controller to ask every update."""
         objects = [o for o in objects if o in self._bodies and o not in held]
-        if not objects:
+        targets = [(o, self._bodies[o]) for o in objects] + [
+            (f"the person's {side} hand", self._palms[side]) for side in self._palm_seen]
+        if not targets:
             return Clearance(math.inf)
         plant = self.plant
-        plant.SetPositions(self._context, self.full_q(q))
+        full = self.full_q(q)
+        for side, palm in self._palm_seen.items():
+            full[self._hand_q[side]] = palm - self._palm_at_zero[side]
+        plant.SetPositions(self._context, full)
         query = plant.get_geometry_query_input_port().Eval(self._context)
         robot = [g for arm, o in zip(ARM_SIDE, held)
                  for body in self._arm_bodies[arm] + ([self._carried[(arm, o)]] if o else [])
                  for g in plant.GetCollisionGeometriesForBody(body)]
         best = Clearance(math.inf)
-        for o in objects:
-            for b in plant.GetCollisionGeometriesForBody(self._bodies[o]):
+        for what, body in targets:
+            for b in plant.GetCollisionGeometriesForBody(body):
                 for a in robot:
                     signed = query.ComputeSignedDistancePairClosestPoints(a, b).distance
                     if signed < best.signed:
-                        best = Clearance(float(signed), o, float(signed))
+                        best = Clearance(float(signed), what, float(signed))
         return best
 
     def _closest(self, a: np.ndarray, b: np.ndarray, arm: str, held: str | None) -> Clearance:

@@ -96,7 +96,8 @@ def delivery_controller(station: Station, seed: int, fetch_ahead: bool = False) 
     """The DualArmController of ``station``, with its planner and path check."""
     scene = SceneIndex.of(station.plant, station.stock)
     model = PlanningModel(station.directives, station.stock, {
-        o: grasp_offset("robot_left", info) for o, info in scene.objects.items()}, scene.object_bodies)
+        o: grasp_offset("robot_left", info) for o, info in scene.objects.items()},
+        scene.object_bodies, scene.hand_bodies)
     planner = ArmPlanner(YUMI_POSE, seed=seed, model=model)
     return DualArmController(station.plant, DeliveryPlanner(
         planner, {item.id: GRASP_TCP_HEIGHT for item in station.stock}, clearance=model),
