@@ -588,3 +588,42 @@ def test_a_person_with_the_part_sets_it_down_before_the_fastener_comes(scene):
     s = context.get_abstract_state(0).get_value()
     assert s.held == (None, None) and s.index == len(s.steps)
     assert human.GetOutputPort("desired_state").Eval(context)[:6] == pytest.approx(HOME)
+
+
+@pytest.mark.parametrize("arm_leaves", [True, False])
+def test_a_hand_that_set_its_part_down_stays_over_the_cell_while_an_arm_is_in_its_way(
+        scene, arm_leaves):
+    """The part on its cell and its fastener not yet held out: the part hand goes home,
+    but not through a robot arm standing over the cell (one holding the fastener out:
+    rising from the cell, the palm met its elbow); it stays over the cell while the arm is
+    there and goes once it has gone."""
+    from dataclasses import replace as replaced
+    from tcirl_drake.systems.simulated_human import LIFT, TRAVEL_HEIGHT, HumanState
+    n = len(_poses(scene))
+    human = _human(replaced(scene, arm_chains=((n, n + 1),)), WorkingStyle(), fetch_all=False)
+    part, goal = "part_blue_square_1", 9
+    x, y, _ = PLACEMENT.cell_centre(GRID, goal)
+    over_cell = np.array([x, y, REST + 0.001 + LIFT]) + HAND_HOLD_OFFSET
+    above_the_cell = np.array([over_cell[0], over_cell[1], TRAVEL_HEIGHT])
+
+    def poses(arm_at):
+        return _poses(scene) + [RigidTransform(list(arm_at)), RigidTransform(list(arm_at + [0, 0, 0.05]))]
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    human.GetInputPort("body_poses").FixValue(context, poses(above_the_cell))
+    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10, goal)))
+    human.GetInputPort("robot_grasp").FixValue(context, (None, None))
+    q = HOME.copy()
+    q[3:6] = over_cell - SHOULDERS["right"]
+    context.get_mutable_abstract_state(0).set_value(HumanState(
+        q=q, goal=goal, placed=(goal,), part_down=(goal, part)))
+
+    def right_palm():
+        return SHOULDERS["right"] + human.GetOutputPort("desired_state").Eval(context)[3:6]
+    simulator.AdvanceTo(1.0)
+    assert right_palm() == pytest.approx(over_cell)
+    if arm_leaves:
+        human.GetInputPort("body_poses").FixValue(context, poses(np.array([0.0, -0.2, 0.5])))
+    simulator.AdvanceTo(3.0)
+    home_palm = SHOULDERS["right"] + HOME[3:]
+    assert right_palm() == pytest.approx(home_palm if arm_leaves else over_cell)

@@ -161,7 +161,7 @@ def arm_paths_text(notes, waits=(), aheads=(), stops=()) -> str:
             f"{len(waits)} moves held back {sum(w for _, _, w in waits):.1f} s in all to keep "
             f"the arms apart while both moved; {len(aheads)} steps fetched ahead, "
             f"{held} as predicted, {len(aheads) - held} not; {len(stops)} stops "
-            f"{sum(w for *_, w in stops):.1f} s in all for what the person held")
+            f"{sum(w for *_, w in stops):.1f} s in all for the person's hands and what they held")
     for t, arm, doing, near, distance, start, end in notes.tight:
         text += (f"; at {t:.1f} s the {arm} arm {doing} from {_xyz(start)} to {_xyz(end)} m "
                  f"passes {distance * 1e3:.0f} mm from {near} (no clear way found)")

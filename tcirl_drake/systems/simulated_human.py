@@ -346,7 +346,10 @@ class SimulatedHuman(LeafSystem):
         if offer is not None and self._scene.objects[offer[0]].is_tool:
             return replace(s, steps=tuple(self._taking(self.tool_hand, *offer)), index=0,
                            waiting_since=None)
-        if part_hand_home:          # nothing held out yet: the part hand goes home
+        if part_hand_home and not self._arm_in_the_way(s.q, part_hand_home, poses):
+            # nothing held out yet: the part hand goes home, unless an arm stands in its
+            # way (one holding the fastener out over the cell: rising from the cell, the
+            # palm met its elbow); then it stays over the cell
             return replace(s, steps=tuple(part_hand_home), index=0)
         robot_busy = any(o is not None for o in self._robot.Eval(context))
         return self._maybe_fetch_missing(s, poses, location, t, robot_busy)
