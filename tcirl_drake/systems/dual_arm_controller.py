@@ -415,14 +415,16 @@ class DualArmController(LeafSystem):
         progress = tuple(lane.progress for lane in s.lanes)
         later = tuple(p + ahead if lane.motion is not None else p
                       for p, lane in zip(progress, s.lanes))
-        distances = []
-        for at in (progress, later):
+
+        def distance_at(at):
             q, _ = self._reference(s, at)
             for k in range(2):
                 q[self._finger_q[k]] = s.fingers[k]
-            distances.append(self._clearance.robot_to(q, holds, s.held))
-        now, then = distances
-        return then.what if then.signed < STOP_DISTANCE and then.signed < now.signed else None
+            return self._clearance.robot_to(q, holds, s.held)
+        then = distance_at(later)
+        if then.signed >= STOP_DISTANCE:     # the usual case: one query, not two
+            return None
+        return then.what if then.signed < distance_at(progress).signed else None
 
     def _plan(self, s: ControllerState, assistance: Assistance, t: float, context) -> ControllerState:
         """``assistance`` planned from where the arms are going and queued after what each
