@@ -14,10 +14,9 @@ arm and the robot's body, and between the robot and every object and the desk;
 and the object it is about to grasp (``allowance``).
 
 The checker's q holds the YuMi's 18 positions, 7 for each free object and 3 for each of
-the person's hands. The objects sit
-where the station's ``body_poses`` last showed them (``observe``); an object the plan must
-not count on (the person holds it, or it is being carried) is put far below the desk for
-the check. What a gripper carries is added to the gripper as collision shapes
+the person's hands. The objects sit where the station's ``body_poses`` last showed them
+(``observe``); an object the plan must not count on (the person holds it, or it is being
+carried) is put far below the desk for the check. What a gripper carries is added to the gripper as collision shapes
 (``AddCollisionShapeToBody``) for the checks of that move.
 
 Both arms are checked at every sample of a move, the one standing still too.
