@@ -114,7 +114,7 @@ class PlanningModel:
         self._seen = plant.GetPositions(self.diagram.plant_context(self.diagram.CreateDefaultContext()))
         self._away = self._seen.copy()
         for o in self._bodies:
-            self._away[self._object_q[o]] = self._free_body_q(o, AWAY)
+            self._away[self._object_q[o]] = self._free_body_q(AWAY)
         # each palm's x, y, z slides, and where the palm is with them at 0
         self._palms = {side: plant.GetBodyByName(f"{side}_hand") for side in ("left", "right")}
         self._hand_q = {side: np.array([plant.GetJointByName(f"{side}_hand_{axis}").position_start()
@@ -174,9 +174,12 @@ class PlanningModel:
 
     # ------------------------------------------------------------- the scene
 
-    def _free_body_q(self, object_id: str, X: RigidTransform) -> np.ndarray:
-        self.plant.SetFreeBodyPose(self._context, self._bodies[object_id], X)
-        return self.plant.GetPositions(self._context)[self._object_q[object_id]]
+    @staticmethod
+    def _free_body_q(X: RigidTransform) -> np.ndarray:
+        """A free body's 7 positions for pose X: its quaternion (w, x, y, z), then where it is
+        (the plant's layout; derived here, not set and read back, as ``observe`` does it for
+        every object every 20 ms while an arm moves)."""
+        return np.concatenate([X.rotation().ToQuaternion().wxyz(), X.translation()])
 
     def observe(self, body_poses) -> frozenset[str]:
         """Take the objects' poses from the station's ``body_poses`` output. Returns the objects
@@ -185,7 +188,7 @@ class PlanningModel:
         lifted = set()
         for o in self._bodies:
             X = body_poses[self._station_bodies[o]]
-            self._seen[self._object_q[o]] = self._free_body_q(o, X)
+            self._seen[self._object_q[o]] = self._free_body_q(X)
             if X.translation()[2] > LIFTED_M:
                 lifted.add(o)
         for side, index in self._station_hands.items():
