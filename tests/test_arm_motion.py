@@ -606,6 +606,46 @@ def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(
     assert not returning and not s.notes.failures
 
 
+def test_the_next_step_sets_off_once_its_placement_is_seen_while_the_fastener_is_held_out(
+        station):
+    """The controller alone: the step for cell 11, the part first. The person takes the part
+    and sets it down on cell 11 while the fastener is still on its way; the policy then asks
+    for cell 10. The right arm, its part handed over, sets off for cell 10's part while the
+    left arm still holds cell 11's fastener out (before, the next step waited until the
+    person had taken it); once the person takes it, both of cell 10's objects are held out."""
+    from tcirl_drake.learning.assistance import Assistance
+    from tcirl_drake.systems.policy import PolicyCommand
+    controller, simulator, context, stock = _controller_alone(station)
+    delivery = _delivery_of(stock)
+    part, tool = "part_red_square_1", "fastener_square_1"
+    next_part, next_tool = "part_red_square_2", "fastener_square_2"
+    command = controller.GetInputPort("command")
+    command.FixValue(context, PolicyCommand((), 11, Assistance(
+        11, delivery(part, "right"), delivery(tool, "left"))))
+    taken, placed_at, set_off_with_tool_out, t = set(), None, False, 0.0
+    while t < 60.0:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        offered = {o.object_id for o in s.offers if o is not None}
+        taken |= offered - {tool}
+        if placed_at is None and part in taken and part not in s.held:
+            placed_at = t                          # the part lies on cell 11 now
+            command.FixValue(context, PolicyCommand((11,), 10, Assistance(
+                10, delivery(next_part, "right"), delivery(next_tool, "left"))))
+        set_off_with_tool_out |= s.held[0] == tool and next_part in (s.targets[1], s.held[1])
+        if set_off_with_tool_out or (placed_at is not None and t > placed_at + 20.0):
+            taken |= offered & {tool}             # only now the person takes the fastener
+        _person_holds(station, controller, context, (
+            next_tool if next_tool in taken else tool if tool in taken else None,
+            next_part if next_part in taken else
+            part if part in taken and placed_at is None else None))
+        if {next_part, next_tool} <= taken:
+            break
+    assert placed_at is not None and set_off_with_tool_out
+    assert {tool, next_part, next_tool} <= taken and not s.returning and not s.notes.failures
+
+
 @pytest.mark.parametrize("other_still_hands_over", [True, False])
 def test_fetching_ahead_an_arm_waits_to_cross_to_the_half_of_an_arm_still_handing_over(
         station, other_still_hands_over):

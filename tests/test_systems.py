@@ -172,17 +172,19 @@ def test_policy_replans_from_the_observed_state_and_stock(scene, paper_extended)
     assert isinstance(command.outcome, NoAssistance) and "colour blue" in command.outcome.reason
 
 
+@pytest.mark.parametrize("held_out", [True, False])
 def test_policy_does_not_offer_again_a_fastener_held_out_for_a_part_already_placed(
-        scene, paper_extended):
+        scene, paper_extended, held_out):
     """The person set the part for 9 down before taking its fastener, which a gripper still
-    holds out: that fastener is not among those the policy chooses from for the next step.
-    Once every placed part has its fastener, a fastener in a gripper (fetched ahead) is."""
+    holds out, or has just closed on at its slot: that fastener is not among those the
+    policy chooses from for the next step. Once every placed part has its fastener, a
+    fastener in a gripper (fetched ahead) is."""
     held = "fastener_square_2"
     gone = {k: (0.3, 0.0, 0.5) for k, o in scene.objects.items() if o.is_tool and k != held}
     policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES)
     context = policy.CreateDefaultContext()
     policy.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={
-        **gone, held: (0.15, 0.0, 0.20)}))
+        **gone, **({held: (0.15, 0.0, 0.20)} if held_out else {})}))
     policy.GetInputPort("robot_grasp").FixValue(context, (held, None))
     parts = ((11, "part_blue_square_1"), (10, "part_blue_hex_1"), (9, "part_blue_square_2"))
     tools = ((11, "fastener_square_1"), (10, "fastener_hex_1"))

@@ -29,6 +29,10 @@ When the person does something else during a delivery (the observed placements c
 to anything but this step's location placed: the person sets the part down before taking
 its fastener), the arms put back what they hold and go home, then it plans afresh.
 
+The next step is planned once the person's placement for the step under way is seen and
+both of its objects are off the stack, queued behind what each lane still has to do: the
+arm that has handed its part over sets off while the other still holds the fastener out.
+
 Fetching ahead (``fetch_ahead``): once both objects of a step are off the stack, the arms
 fetch the command's ``ahead`` assistance (the step after, if the person places as
 predicted), queued after what each still has to do, and hold it out while the person is
@@ -118,6 +122,7 @@ class Lane(Immutable):
 class ControllerState(Immutable):
     handled: tuple[int, ...] | None = None         # the placed-state last planned for
     location: int | None = None                    # the location that plan delivers to
+    part: str | None = None                        # the part that plan delivers
     lanes: tuple[Lane, Lane] = (Lane(), Lane())
     progress_t: float = 0.0
     rate: float = 1.0                              # motion seconds per second from progress_t
@@ -378,7 +383,14 @@ class DualArmController(LeafSystem):
         elif not busy and s.returning:
             s = replace(s, returning=False, handled=None, location=None)
         homeward = self._homeward(s)      # the next plan starts where the arms are going
-        if homeward and command.placed != s.handled and isinstance(command.outcome, Assistance):
+        # the placement of the step under way is seen while its fastener is still on its
+        # way or held out: the next step is planned now and queued behind it, so the arm
+        # that has handed its part over sets off instead of waiting for the other (not
+        # when the person placed a part of their own, the one held out refused)
+        placed_under_way = command.placed == self._after_step(s) and s.ahead_for is None and \
+            self._all_picked(s) and s.part not in s.held
+        if (homeward or placed_under_way) and command.placed != s.handled and \
+                isinstance(command.outcome, Assistance):
             s = self._plan(s, command.outcome, t, context)
             s = replace(s, handled=command.placed, location=command.outcome.location)
         elif self._fetch_ahead and self._all_picked(s) and command.placed == s.handled and \
@@ -433,7 +445,8 @@ class DualArmController(LeafSystem):
         planned = self.delivery_planner.plan_assistance(assistance, start, t, self._observe(context))
         fastest = (t, assistance.location) + tuple(
             self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
-        return self._run(replace(s, fastest=s.fastest + (fastest,)), planned)
+        s = replace(s, fastest=s.fastest + (fastest,), part=assistance.part.object_id)
+        return self._run(s, planned)
 
     @staticmethod
     def _after_step(s: ControllerState) -> tuple[int, ...] | None:

@@ -78,11 +78,13 @@ class TcirlPolicy(LeafSystem):
         slot = np.array(self._scene.slots[object_id])
         return np.linalg.norm(p[:2] - slot[:2]) < ON_SLOT_M and p[2] - slot[2] < ON_DESK_M
 
-    def stock(self, poses, robot_holds=()) -> Stock:
-        """The objects on their stack slots, and those a robot gripper holds."""
+    def stock(self, poses, robot_holds=(), committed=()) -> Stock:
+        """The objects on their stack slots, and those a robot gripper holds, less the
+        ``committed`` ones (a gripper holds them for a step under way, on their slot still
+        the moment it has closed on them)."""
         return Stock([StockItem(self._scene.objects[o], tuple(self._scene.slots[o]))
-                      for o in self._scene.object_bodies
-                      if o in robot_holds or self._on_slot(o, poses)])
+                      for o in self._scene.object_bodies if o not in committed and
+                      (o in robot_holds or self._on_slot(o, poses))])
 
     def strays(self, poses, task: TaskState, held: set[str]) -> list[tuple[str, np.ndarray]]:
         """Objects off their stack slots that are neither placed in the grid nor held: for
@@ -144,14 +146,12 @@ class TcirlPolicy(LeafSystem):
     def _calc(self, context, output):
         holds = self._robot.Eval(context) if self._robot.HasValue(context) else ()
         task = self._task.Eval(context)
-        output.set_value(self.command_for(task, self.stock(self._poses.Eval(context),
-                                                           self._uncommitted(task, holds))))
+        output.set_value(self.command_for(task, self.stock(
+            self._poses.Eval(context), holds, self._committed(task, holds))))
 
-    def _uncommitted(self, task: TaskState, robot_holds) -> tuple:
-        """What the grippers hold less the fasteners still to go on parts already placed
-        (the person sets a part down before taking its fastener): one such fastener per
-        placed part without one."""
+    def _committed(self, task: TaskState, robot_holds) -> set[str]:
+        """The fasteners in the grippers still to go on parts already placed (the person
+        sets a part down before taking its fastener): one per placed part without one."""
         missing = sum(tool is None for _, tool in task.tools)
         tools = [o for o in robot_holds if o is not None and self._scene.objects[o].is_tool]
-        committed = set(tools[:missing])
-        return tuple(o for o in robot_holds if o not in committed)
+        return set(tools[:missing])
