@@ -210,6 +210,23 @@ def test_two_arms_that_block_each_other_do_not_wait_for_ever(station):
     assert tucks and s.waits
 
 
+def test_a_move_on_which_ik_changed_branch_is_not_smoothed_into_its_neighbours():
+    """A vertical line whose IK points turn a joint by 0.1-0.2 rad each, but by 2.4 rad
+    between two of them: the points before the jump are one smooth move, the jump is a
+    straight move of its own (as the path check saw it; in a spline its neighbours swung
+    the gripper into the next column's objects), and the points after it are one more."""
+    from tcirl_drake.systems.delivery_planner import smoothed
+    turns = [0.0, 0.15, 0.3, 2.7, 2.85, 3.0]
+    qs = [np.r_[t, np.zeros(17)] for t in turns]
+    steps = [Step("move", "right", qs[0])] + \
+        [Step("move", "right", q, "fastener_hex_5", line=True) for q in qs[1:]]
+    out = smoothed(steps)
+    assert [(len(step.via), step.line) for step in out] == [(0, False), (1, True), (0, False),
+                                                            (1, True)]
+    np.testing.assert_array_equal(out[2].q, qs[3])
+    assert [q[0] for q in out[1].via + out[3].via] == [0.15, 2.85]
+
+
 def test_the_way_down_to_an_object_is_one_smooth_motion_on_its_vertical_line(station, controller):
     """The descent's IK points, 3 cm apart, are one move played as one spline: it is
     quicker than stopping at each point, and the TCP stays on the vertical line."""

@@ -286,11 +286,20 @@ def smoothed(steps: list[Step]) -> list[Step]:
     """``steps`` with each run of moves along a vertical line (``line``, none re-routed by
     the path check) made one move through their targets, played as one smooth motion
     instead of stopping every DESCENT_STEP: the joint-space spline through points of the
-    line keeps closer to it than the straight pieces between them did."""
+    line keeps closer to it than the straight pieces between them did. A move in which IK
+    changed branch (a joint turning more than BRANCH_JUMP) stays a straight piece of its
+    own, as the path check saw it: in a spline its neighbours overshoot (a run of 0.1-0.2 rad
+    pieces around one of 2.4 rad swept the gripper 7.5 mm into the next column's objects)."""
     out: list[Step] = []
+    previous_q = None
     for step in steps:
         if step.kind == "move" and step.line and step.via:      # re-routed: as it is
             step = replace(step, line=False)
+        if step.kind == "move":
+            if step.line and previous_q is not None and \
+                    _largest_step([previous_q, step.q]) > BRANCH_JUMP:
+                step = replace(step, line=False)
+            previous_q = step.q
         last = out[-1] if out else None
         if step.kind == "move" and step.line and last is not None and last.kind == "move" \
                 and last.line and (last.arm, last.fingers, last.object_id) == \
