@@ -592,19 +592,28 @@ def test_the_arms_stop_short_of_the_persons_palm(station, poses):
     assert s.stopped[1] == "the person's left hand"
 
 
+def _the_step_for_cell_11(station):
+    """The controller alone, commanded to deliver part_red_square_1 to the right hand and
+    fastener_square_1 to the left for cell 11 (through the middle, the part first).
+    (controller, simulator, context, its command port, a Delivery maker)."""
+    from tcirl_drake.learning.assistance import Assistance
+    from tcirl_drake.systems.policy import PolicyCommand
+    controller, simulator, context, stock = _controller_alone(station)
+    delivery = _delivery_of(stock)
+    command = controller.GetInputPort("command")
+    command.FixValue(context, PolicyCommand((), 11, Assistance(
+        11, delivery("part_red_square_1", "right"), delivery("fastener_square_1", "left"))))
+    return controller, simulator, context, command, delivery
+
+
 def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(station):
     """The controller alone: the step for cell 11 goes through the middle, the part first.
     The person takes the part and sets it down on cell 11 before the fastener is held out:
     the observed placements change, but to what this step was for, so the fastener still
     comes and nothing is put back."""
-    from tcirl_drake.learning.assistance import Assistance
     from tcirl_drake.systems.policy import PolicyCommand
-    controller, simulator, context, stock = _controller_alone(station)
-    delivery = _delivery_of(stock)
+    controller, simulator, context, command, _ = _the_step_for_cell_11(station)
     part, tool = "part_red_square_1", "fastener_square_1"
-    command = controller.GetInputPort("command")
-    command.FixValue(context, PolicyCommand((), 11, Assistance(
-        11, delivery(part, "right"), delivery(tool, "left"))))
     taken, placed_at, returning, t = set(), None, False, 0.0
     while t < 40.0:
         t = round(t + 0.02, 6)
@@ -632,13 +641,9 @@ def test_the_next_step_sets_off_once_its_placement_is_seen_while_the_fastener_is
     person had taken it); once the person takes it, both of cell 10's objects are held out."""
     from tcirl_drake.learning.assistance import Assistance
     from tcirl_drake.systems.policy import PolicyCommand
-    controller, simulator, context, stock = _controller_alone(station)
-    delivery = _delivery_of(stock)
+    controller, simulator, context, command, delivery = _the_step_for_cell_11(station)
     part, tool = "part_red_square_1", "fastener_square_1"
     next_part, next_tool = "part_red_square_2", "fastener_square_2"
-    command = controller.GetInputPort("command")
-    command.FixValue(context, PolicyCommand((), 11, Assistance(
-        11, delivery(part, "right"), delivery(tool, "left"))))
     taken, placed_at, set_off_with_tool_out, t = set(), None, False, 0.0
     while t < 60.0:
         t = round(t + 0.02, 6)
