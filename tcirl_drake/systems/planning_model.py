@@ -16,8 +16,8 @@ and the object it is about to grasp (``allowance``).
 The checker's q holds the YuMi's 18 positions, 7 for each free object and 3 for each of
 the person's hands. The objects sit where the station's ``body_poses`` last showed them
 (``observe``); an object the plan must not count on (the person holds it, or it is being
-carried) is put far below the desk for the check. What a gripper carries is added to the gripper as collision shapes
-(``AddCollisionShapeToBody``) for the checks of that move.
+carried) is put far below the desk for the check. What a gripper carries is added to the
+gripper as collision shapes (``AddCollisionShapeToBody``) for the checks of that move.
 
 Both arms are checked at every sample of a move, the one standing still too.
 """
@@ -113,8 +113,9 @@ class PlanningModel:
         self._grasp_offsets = grasp_offsets
         self._seen = plant.GetPositions(self.diagram.plant_context(self.diagram.CreateDefaultContext()))
         self._away = self._seen.copy()
+        away = self._free_body_q(AWAY)
         for o in self._bodies:
-            self._away[self._object_q[o]] = self._free_body_q(AWAY)
+            self._away[self._object_q[o]] = away
         # each palm's x, y, z slides, and where the palm is with them at 0
         self._palms = {side: plant.GetBodyByName(f"{side}_hand") for side in ("left", "right")}
         self._hand_q = {side: np.array([plant.GetJointByName(f"{side}_hand_{axis}").position_start()
