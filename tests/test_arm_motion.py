@@ -269,10 +269,11 @@ def _from_the_ready_poses(station):
     return controller, {i.id: i for i in station.stock}, q
 
 
-@pytest.mark.parametrize("part_id, tool_id", [("part_blue_square_2", "fastener_hex_3"),
-                                              ("part_yellow_hex_1", "fastener_hex_2")])
+@pytest.mark.parametrize("part_id, tool_id, how", [
+    ("part_blue_square_2", "fastener_hex_3", "one arm after the other"),
+    ("part_yellow_hex_1", "fastener_hex_2", "both arms at once")])
 def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
-        station, part_id, tool_id):
+        station, part_id, tool_id, how):
     """Each object goes by the arm on its receiving hand's side, and beyond the staging
     poses (the person's side of the desk) a gripper moves only along the line into its
     handover pose and back: the arm handing over on the far side swung its gripper 10 cm
@@ -287,6 +288,7 @@ def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
     planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
     assert planned.notes.failures == ()
     assert {(o, a) for _, o, a, _ in planned.notes.plans} == {(part_id, "left"), (tool_id, "right")}
+    assert planned.how.split(" (")[0] == how
     for arm, lane in zip(("left", "right"), planned.lanes):
         hy = handover_point("right" if arm == "left" else "left")[1]
         at = q.copy()
@@ -316,6 +318,7 @@ def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
     planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
     assert {(o, a) for _, o, a, _ in planned.notes.plans} == {("part_red_hex_1", "left"),
                                                               ("fastener_hex_2", "right")}
+    assert planned.how == "one arm after the other (both lie on the right arm's half of the stack)"
     s = ControllerState(lanes=tuple(Lane(lane) for lane in planned.lanes), q=q)
     set_off, left_home, left_set_off, tucked = None, None, None, None
     fetching = next(i for i, step in enumerate(planned.lanes[1]) if step.starts == "fastener_hex_2")
@@ -417,6 +420,41 @@ def _delivery_of(stock):
         item = stock[object_id]
         return Delivery(object_id, item.kind, "right", 0.0, hand, item.position)
     return delivery
+
+
+@pytest.mark.parametrize("handing_over", ["left", "right"])
+def test_a_step_notes_how_it_goes_and_what_holds_back_the_arm_that_brings_the_part(
+        station, handing_over):
+    """The controller plans cell 10 while one arm still holds cell 11's fastener out:
+    part_blue_hex_2 for the right hand, fastener_hex_5 for the left. Through the middle,
+    the right arm would bring the part past the left arm waiting over fastener_hex_5's
+    slot, in the middle of the stack, which the plan refuses; so the objects go one after
+    the other, the part by the left arm, from the right arm's half. The step's note says
+    so, and what holds that arm back: the fastener it still has to hand over, or the right
+    arm's handover it waits for before it crosses over (the run report prints it)."""
+    from tcirl_drake.learning.assistance import Assistance
+    from tcirl_drake.systems.dual_arm_controller import Offer
+    controller, _, context, stock = _controller_alone(station)
+    controller.delivery_planner.clearance.observe(controller.GetInputPort("body_poses").Eval(context))
+    _, _, q = _from_the_ready_poses(station)
+    delivery = _delivery_of(stock)
+    held, k = "fastener_square_1", ("left", "right").index(handing_over)
+    hold_out = (Step("offer", handing_over, q, held), Step("wait_released", handing_over, q, held),
+                Step("move", handing_over, q))
+    s = ControllerState(lanes=(Lane(hold_out), Lane()) if k == 0 else (Lane(), Lane(hold_out)),
+                        q=q, held=(held, None) if k == 0 else (None, held),
+                        offers=(Offer(held), None) if k == 0 else (None, Offer(held)))
+    s = controller._plan(s, Assistance(10, delivery("part_blue_hex_2", "right"),
+                                       delivery("fastener_hex_5", "left")), 3.0, context)
+    ((t, location, how),) = s.notes.steps
+    assert (t, location) == (3.0, 10)
+    assert ("part_blue_hex_2", "left") in {(o, a) for _, o, a, _ in s.notes.plans}
+    assert how.startswith("one arm after the other (going through the middle was refused: "
+                          "the right arm ")
+    assert how.endswith("; the left arm, which brings the part, still had fastener_square_1 "
+                        "to hand over" if handing_over == "left" else
+                        "; the left arm fetches the part from the right arm's half, once that "
+                        "arm is done handing over")
 
 
 def _grasped_above_its_slot(controller, stock, object_id, q, arm):

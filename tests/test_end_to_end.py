@@ -46,7 +46,10 @@ def test_small_scenario_runs_end_to_end(small_run):
     for step in fluency["steps"] + alone["steps"]:
         assert 0 < step["cycle_s"] < 60
         assert step["functional_delay_s"] <= min(step["person_idle_s"], step["cycle_s"] - step["robot_idle_s"]) + 1e-9
+    for step in fluency["steps"]:      # how the robot brought each step's objects
+        assert step["delivery"].startswith(("both arms at once", "one arm after the other"))
     for step in alone["steps"]:        # no robot: idle all along, nobody to wait for
+        assert step["delivery"] is None
         assert step["robot_idle_s"] == pytest.approx(step["cycle_s"], abs=0.06)
         assert step["functional_delay_s"] == 0 and step["concurrent_s"] == 0
     assert collaboration["assisted_over_alone"] == pytest.approx(

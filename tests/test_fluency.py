@@ -42,3 +42,15 @@ def test_the_lower_bound_of_each_step_and_the_ratio_to_it():
     assert "cycle / bound = 1.25" in bounded.text()[-1]        # 4 s against 3.2 s
     assert bounded.as_json()["total"]["bound_s"] == pytest.approx(3.2)
     assert fluency.total.bound_s is None and "bound" not in " ".join(fluency.text())
+
+
+def test_how_each_step_was_delivered_is_printed_beside_its_figures():
+    """Each step carries how the robot brought its objects; the report prints it per
+    step, and a step the person fetched for (none planned) is left out."""
+    person, robot = [1, 0, 1, 1], [0, 1, 1, 0]
+    fluency = measure_fluency([0.0, 1.0, 2.0, 3.0], person, robot, [(2.0, 5), (4.0, 4)], 0.0)
+    bounded = fluency.with_bounds([1.5, 1.7], ["both arms at once", None])
+    assert bounded.text()[-1] == ("  delivery (per step: how the robot brought the part and "
+                                  "fastener): 5: both arms at once")
+    assert [k["delivery"] for k in bounded.as_json()["steps"]] == ["both arms at once", None]
+    assert not any("delivery" in line for line in fluency.with_bounds([1.5, 1.7]).text())

@@ -319,6 +319,7 @@ def test_objects_on_the_far_halves_go_by_both_arms_at_once_one_after_the_other_i
     tool = Delivery("fastener_square_1", kinds["fastener_square_1"], "right", 0.0, "left",
                     _slot(station, "fastener_square_1"))
     planned = deliveries.plan_assistance(Assistance(0, part, tool), at_ready, 0.0)
+    assert planned.how == "both arms at once, to the middle in turn"
     left, right = planned.lanes
     assert {s.arm for s in left} == {"left"} and {s.arm for s in right} == {"right"}
     assert [s.object_id for s in right if s.kind == "grasp"] == ["part_red_square_1"]

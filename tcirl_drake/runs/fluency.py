@@ -21,7 +21,10 @@ take-and-assemble time (from the person's timing model, both objects already hel
 the handover poses) and each arm's planned lane for that step, retimed at the speed
 limits with nothing waited for. Fetching ahead and both arms moving at once can hide
 everything else, so the ratio of the cycle time to the sum of the bounds says how much
-time is lost beyond what the step physically needs.
+time is lost beyond what the step physically needs. And how the robot brought the step's
+part and fastener (``delivery``): with both arms at once, or one after the other and why,
+and what held back the arm that brings the part (the person wants it first), for instance
+the last step's fastener, which the person takes only after setting its part down.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ class StepFluency:
     concurrent_s: float
     functional_delay_s: float
     bound_s: float | None = None   # the step's lower bound (see ``lower_bound_s``)
+    delivery: str | None = None    # how the robot brought its objects (see the module)
 
     @property
     def cycle_s(self) -> float:
@@ -70,10 +74,13 @@ class Fluency:
                            sum(k.concurrent_s for k in s), sum(k.functional_delay_s for k in s),
                            None if None in bounds else sum(bounds))
 
-    def with_bounds(self, bounds: Sequence[float]) -> "Fluency":
-        """The same figures with each step's lower bound (in step order)."""
-        return Fluency(tuple(replace(k, bound_s=b) for k, b in zip(self.steps, bounds)),
-                       self.waiting)
+    def with_bounds(self, bounds: Sequence[float],
+                    deliveries: Sequence[str | None] | None = None) -> "Fluency":
+        """The same figures with each step's lower bound and how it was delivered (in
+        step order)."""
+        deliveries = deliveries or [None] * len(self.steps)
+        return Fluency(tuple(replace(k, bound_s=b, delivery=d)
+                             for k, b, d in zip(self.steps, bounds, deliveries)), self.waiting)
 
     @property
     def per_placement_s(self) -> float | None:
@@ -104,6 +111,10 @@ class Fluency:
                 f"arms at once): {total.bound_s / n:.1f} s a placement; cycle / bound = "
                 f"{total.cycle_s / total.bound_s:.2f} (per step: " + "; ".join(
                     f"{k.location}: {k.bound_s:.1f}" for k in self.steps) + ")")
+        delivered = [k for k in self.steps if k.delivery]
+        if delivered:
+            lines.append("  delivery (per step: how the robot brought the part and fastener): "
+                         + "; ".join(f"{k.location}: {k.delivery}" for k in delivered))
         return lines
 
     def as_json(self) -> dict:
@@ -113,7 +124,8 @@ class Fluency:
                     "robot_idle_s": round(k.robot_idle_s, 3),
                     "concurrent_s": round(k.concurrent_s, 3),
                     "functional_delay_s": round(k.functional_delay_s, 3),
-                    "bound_s": None if k.bound_s is None else round(k.bound_s, 3)}
+                    "bound_s": None if k.bound_s is None else round(k.bound_s, 3),
+                    "delivery": k.delivery}
         total = self.total
         return {"steps": [one(k) for k in self.steps],
                 "total": None if total is None else {**one(total), "location": None,

@@ -251,7 +251,16 @@ def _fluency(workcell: Workcell, activity: list[tuple[float, bool, bool]],
     times, person, robot = zip(*activity)
     fluency = measure_fluency(times, person, robot, [(e.t, e.location) for e in events[first:]],
                               events[first - 1].t if first else 0.0)
-    return fluency.with_bounds([_step_bound(workcell, k) for k in fluency.steps])
+    return fluency.with_bounds([_step_bound(workcell, k) for k in fluency.steps],
+                               [_step_delivery(workcell, k) for k in fluency.steps])
+
+
+def _step_delivery(workcell: Workcell, step: StepFluency) -> str | None:
+    """How the robot brought the step's objects: the last assistance planned for its
+    location before the placement (None when none was)."""
+    how = [words for t, location, words in workcell.arm_notes().steps
+           if location == step.location and t < step.end_s]
+    return how[-1] if how else None
 
 
 def _step_bound(workcell: Workcell, step: StepFluency) -> float:

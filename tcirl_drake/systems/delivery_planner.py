@@ -97,6 +97,11 @@ def both_arms_at_once(part, part_hand: str, tool, tool_hand: str) -> bool:
         or (_on_the_half_of(tool_arm, part.position) and _on_the_half_of(part_arm, tool.position))
 
 
+AT_ONCE = "both arms at once"
+THROUGH_THE_MIDDLE = "both arms at once, to the middle in turn"
+IN_TURN = "one arm after the other"
+
+
 def ready_point(arm: str) -> tuple[float, float, float]:
     """The arm's TCP between deliveries: over its side of the stack, above the transit
     height, so no move to or from it sweeps low through the stack."""
@@ -254,6 +259,7 @@ class PlanNotes(Immutable):
     started: tuple[tuple[float, str, str], ...] = ()      # (t, object, arm) arm sets off
     detours: tuple[PathNote, ...] = ()
     tight: tuple[PathNote, ...] = ()
+    steps: tuple[tuple[float, int, str], ...] = ()        # (t, location, how it goes)
 
     def __add__(self, other: "PlanNotes") -> "PlanNotes":
         return PlanNotes(*(getattr(self, f) + getattr(other, f) for f in self.__dataclass_fields__))
@@ -272,9 +278,11 @@ class _Notes:
 
 
 class Planned(NamedTuple):
-    """Steps for each arm (left, right) and what planning noted."""
+    """Steps for each arm (left, right), what planning noted and, for a step's two
+    deliveries, how they go (``plan_assistance``)."""
     lanes: tuple[tuple[Step, ...], tuple[Step, ...]]
     notes: PlanNotes
+    how: str = ""
 
     @property
     def steps(self) -> list[Step]:
@@ -376,27 +384,37 @@ class DeliveryPlanner:
         part_delivery = replace(assistance.part, arm=hand_side_arm(assistance.part.hand))
         tool_delivery = replace(assistance.tool, arm=hand_side_arm(assistance.tool.hand))
         part_arm, tool_arm = part_delivery.arm, tool_delivery.arm
+        refused = _Notes()           # why neither way of both arms at once was taken
         if part_arm != tool_arm and all(_on_its_side(d) for d in (part_delivery, tool_delivery)):
             # each planned with the other arm tucked away: where that arm really is at each
             # instant is the controller's business (it keeps the two apart at run time)
             part = self._plan_delivery(part_delivery, self._planner.with_arm_at_sync(
-                q_start, tool_arm), elsewhere, t, _Notes(), only=True)
+                q_start, tool_arm), elsewhere, t, refused, only=True)
             tool = part and part.alone and self._plan_delivery(
                 tool_delivery, self._planner.with_arm_at_sync(q_start, part_arm),
-                tool_elsewhere, t, _Notes(), only=True)
+                tool_elsewhere, t, refused, only=True)
             if tool and tool.alone:
                 notes.plans += [(t, part_delivery.object_id, part_arm, part_delivery.hand),
                                 (t, tool_delivery.object_id, tool_arm, tool_delivery.hand)]
                 lanes = {part_arm: tuple(part.steps), tool_arm: tuple(tool.steps)}
                 return Planned((lanes["left"], lanes["right"]),
                                notes.frozen(detours=part.detours + tool.detours,
-                                            tight=part.tight + tool.tight))
+                                            tight=part.tight + tool.tight), AT_ONCE)
+            why = "both arms at once was refused"
         swapped = (replace(part_delivery, arm=tool_arm), replace(tool_delivery, arm=part_arm))
         if part_arm != tool_arm and all(_on_its_side(d) for d in swapped):
             crossed = self._through_the_middle(*swapped, q_start,
-                                               elsewhere, tool_elsewhere, t)
+                                               elsewhere, tool_elsewhere, t, refused)
             if crossed is not None:
                 return crossed
+            why = "going through the middle was refused"
+        if part_arm == tool_arm:
+            why = f"both go to the person's {assistance.part.hand} hand"
+        elif not refused.failures:
+            half = part_arm if _on_its_side(part_delivery) else tool_arm
+            why = f"both lie on the {half} arm's half of the stack"
+        else:
+            why += f": {refused.failures[-1][2]}"
         part = self._plan_delivery(part_delivery, q_start, elsewhere, t, notes)
         tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
                                    tool_elsewhere, t, notes)
@@ -407,11 +425,13 @@ class DeliveryPlanner:
             lanes = self._second_sets_off_early(lanes, part.arm)
         return Planned(self._setting_off_with_tucks(lanes),
                        notes.frozen(detours=[n for p in plans for n in p.detours],
-                                    tight=[n for p in plans for n in p.tight]))
+                                    tight=[n for p in plans for n in p.tight]),
+                       f"{IN_TURN} ({why})")
 
     def _through_the_middle(self, part_delivery: Delivery, tool_delivery: Delivery,
                             q_start: np.ndarray, elsewhere: frozenset[str],
-                            tool_elsewhere: frozenset[str], t: float) -> Planned | None:
+                            tool_elsewhere: frozenset[str], t: float,
+                            refused: _Notes) -> Planned | None:
         """The part lies on the half of the stack (or the middle line) of the arm on the
         fastener's hand's side, and the fastener on the other's (so at least one of them is
         away from its own hand's arm): each goes by the arm of its half (the nearer, as
@@ -422,19 +442,23 @@ class DeliveryPlanner:
         step about twice as long. None when either arm cannot do its delivery alone, or the
         part's arm cannot keep clear of the fastener's arm waiting over its slot; the
         caller then plans them in turn. (Waiting beside the middle instead saved 0.1 s of
-        the fastener's way in and put the part's arm on a detour of 2 s around it.)"""
+        the fastener's way in and put the part's arm on a detour of 2 s around it.) What
+        refused it is added to ``refused``."""
         tool = self._plan_delivery(tool_delivery, self._planner.with_arm_at_sync(
-            q_start, part_delivery.arm), tool_elsewhere, t, _Notes(), only=True)
+            q_start, part_delivery.arm), tool_elsewhere, t, refused, only=True)
         if not tool or not tool.alone:
             return None
         steps = tuple(tool.steps)
         stage = self._out_of_the_stack(steps, tool.arm)
         if stage is None or steps[stage - 1].kind != "move":
+            refused.failures.append((tool_delivery.object_id, tool.arm,
+                                     f"the {tool.arm} arm has no pose to wait in over "
+                                     f"{tool_delivery.object_id}"))
             return None
         waiting = q_start.copy()
         k = self._planner.arm_indices(tool.arm)
         waiting[k] = steps[stage - 1].q[k]
-        part = self._plan_delivery(part_delivery, waiting, elsewhere, t, _Notes(), only=True)
+        part = self._plan_delivery(part_delivery, waiting, elsewhere, t, refused, only=True)
         if not part or not part.alone:
             return None
         part_steps = tuple(part.steps)
@@ -448,7 +472,7 @@ class DeliveryPlanner:
                         (t, tool_delivery.object_id, tool.arm, tool_delivery.hand)]
         return Planned((lanes["left"], lanes["right"]),
                        notes.frozen(detours=part.detours + tool.detours,
-                                    tight=part.tight + tool.tight))
+                                    tight=part.tight + tool.tight), THROUGH_THE_MIDDLE)
 
     def _swing_out(self, steps: list[Step], q: np.ndarray) -> float | None:
         """How far (x, m) an arm's elbow, wrist or gripper swings out on ``steps`` from q,

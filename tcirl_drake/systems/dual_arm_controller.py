@@ -446,7 +446,25 @@ class DualArmController(LeafSystem):
         fastest = (t, assistance.location) + tuple(
             self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
         s = replace(s, fastest=s.fastest + (fastest,), part=assistance.part.object_id)
+        planned = planned._replace(notes=planned.notes + PlanNotes(
+            steps=((t, assistance.location, self._how(s, planned, assistance.part.object_id)),)))
         return self._run(s, planned)
+
+    def _how(self, s: ControllerState, planned: Planned, part: str) -> str:
+        """How ``planned`` goes (``Planned.how``), and what holds back the arm that brings
+        the part (which the person wants first) when planned from ``s``."""
+        how = planned.how
+        arm = next((arm for _, o, arm, _ in planned.notes.plans if o == part), None)
+        if arm is None:
+            return how
+        k = ARMS.index(arm)
+        busy = s.held[k] or (s.offers[k].object_id if s.offers[k] is not None else None)
+        if busy:
+            how += f"; the {arm} arm, which brings the part, still had {busy} to hand over"
+        if self._waits_for_the_other(s, planned)[k]:
+            how += (f"; the {arm} arm fetches the part from the {ARMS[1 - k]} arm's half, once "
+                    f"that arm is done handing over")
+        return how
 
     @staticmethod
     def _after_step(s: ControllerState) -> tuple[int, ...] | None:
@@ -482,12 +500,7 @@ class DualArmController(LeafSystem):
         rest = [tuple(replace(step, until=max(0, step.until - s.lanes[1 - k].index))
                       if step.kind == "after" else step for step in lane.steps[lane.index:])
                 for k, lane in enumerate(s.lanes)]
-        # An arm whose next object lies on the other arm's half waits until the other is
-        # done while that one still hands an object over: planned with the other arm at
-        # the end of its lane, it would meet it on its way there (each then waited for
-        # the other for ever, one with a part in its gripper, deep in the stack).
-        gate = [any(step.kind != "move" for step in rest[1 - k]) and
-                self._crosses_over(planned.lanes[k], k) for k in range(2)]
+        gate = self._waits_for_the_other(s, planned)
         lanes = []
         for k, lane in enumerate(s.lanes):
             offset = len(rest[1 - k]) + gate[1 - k]
@@ -496,6 +509,15 @@ class DualArmController(LeafSystem):
             wait = (Step("after", ARMS[k], until=len(rest[1 - k])),) if gate[k] else ()
             lanes.append(replace(lane, steps=rest[k] + wait + shifted, index=0))
         return replace(s, lanes=tuple(lanes), notes=s.notes + planned.notes)
+
+    def _waits_for_the_other(self, s: ControllerState, planned: Planned) -> list[bool]:
+        """For each arm, whether ``planned`` waits until the other arm's lane is done. An
+        arm whose next object lies on the other arm's half waits so while that one still
+        hands an object over: planned with the other arm at the end of its lane, it would
+        meet it on its way there (each then waited for the other for ever, one with a
+        part in its gripper, deep in the stack)."""
+        return [any(step.kind != "move" for step in s.lanes[1 - k].steps[s.lanes[1 - k].index:])
+                and self._crosses_over(planned.lanes[k], k) for k in range(2)]
 
     def _crosses_over(self, steps, k: int) -> bool:
         """Arm k grasps something in ``steps`` on the other arm's half of the stack."""
