@@ -40,7 +40,12 @@ def _cmd_run(args) -> int:
     print(f"Scenario {scenario.source}: teach on {demo_grid} x{scenario.teaching.demonstrations}, "
           f"collaborate on {collab_grid}; output in {out}/")
     started = time.perf_counter()
-    result = run_scenario(scenario, out, scripted=args.scripted, meshcat=not args.no_meshcat)
+    if args.scripted:
+        result = run_scenario(scenario, out, scripted=True)
+    else:
+        from tcirl_drake.runs.sweep import dask_client
+        with dask_client(args.scheduler, args.workers) as client:
+            result = run_scenario(scenario, out, meshcat=not args.no_meshcat, client=client)
     elapsed = time.perf_counter() - started
     print()
     print(run_report_text(result, elapsed))
@@ -226,9 +231,9 @@ def _render_svg(dot_file: Path) -> None:
     print(f"wrote {svg}")
 
 
-def _dask_arguments(parser) -> None:
+def _dask_arguments(parser, what: str = "the runs") -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="an existing Dask scheduler (default: a local cluster)")
+                        help=f"an existing Dask scheduler for {what} (default: a local cluster)")
     parser.add_argument("--workers", type=int,
                         help="worker processes of the local cluster (default: one per core)")
 
@@ -243,6 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scripted", action="store_true",
                      help="no physics: scripted demonstrations and collaboration (fast)")
     run.add_argument("--no-meshcat", action="store_true", help="no live Meshcat and no replay file")
+    _dask_arguments(run, "the demonstrations and the person alone")
     run.set_defaults(func=_cmd_run)
     learn = sub.add_parser("learn", help="learn from your own demonstration logs")
     learn.add_argument("logs", nargs="+", help="demonstration logs (JSON Lines, see README)")

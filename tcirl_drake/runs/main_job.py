@@ -1,4 +1,4 @@
-"""The main job: one scenario from teaching to the collaboration's report (issue 5).
+"""The main job: one scenario from teaching to the collaboration's report.
 
 ``run_scenario`` runs it in simulation (teaching, learning from the written logs,
 extension, collaboration, each in Drake) or scripted (no physics, seconds), and writes the
@@ -51,14 +51,17 @@ class RunResult:
 
 
 def run_scenario(scenario: Scenario, out: Path, scripted: bool = False,
-                 meshcat: bool = True, plots: bool = True) -> RunResult:
+                 meshcat: bool = True, plots: bool = True, client=None) -> RunResult:
     """One run; ``plots=False`` leaves out plan.png (a sweep of a thousand scripted runs
-    would spend most of its time drawing them)."""
+    would spend most of its time drawing them). With a Dask ``client`` the simulated
+    demonstrations and the person alone run as tasks on its cluster, beside each other and
+    beside the collaboration; without one, one after the other in this process (as in a
+    sweep's worker, whose cluster is busy with other runs)."""
     out.mkdir(parents=True, exist_ok=True)
     if scripted:
         result = RunResult(*_run_scripted(scenario, out))
     else:
-        result = RunResult(*_run_simulated(scenario, out, meshcat))
+        result = RunResult(*_run_simulated(scenario, out, meshcat, client))
     if plots and result.record.initial:
         result.files.insert(0, plot_plan(result.extended, list(result.record.initial),
                                          out / "plan.png"))
@@ -103,9 +106,31 @@ def _run_scripted(scenario: Scenario, out: Path):
     return run.model, run.extended, run.record, run.log_paths, timing, []
 
 
-def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
+class _InThisProcess:
+    """A simulation run in this process when its result is first asked for: what a Dask
+    future is for the run without a client."""
+
+    def __init__(self, function, *args):
+        self._call = (function, args)
+        self._result = None
+
+    def result(self):
+        if self._call is not None:
+            function, args = self._call
+            self._result, self._call = function(*args), None
+        return self._result
+
+
+def _start(client, function, *args, priority: int = 0):
+    if client is None:
+        return _InThisProcess(function, *args)
+    return client.submit(function, *args, pure=False, priority=priority)
+
+
+def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=None):
+    from tcirl_drake.learning.demo_log import write_demonstration_log
     from tcirl_drake.runs.simulated_run import (PhaseTiming, simulate_alone, simulate_collaboration,
-                                                simulate_teaching)
+                                                simulate_demonstration)
 
     catalogue = scenario.workcell.catalogue()
     meshcat = None
@@ -116,9 +141,32 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
         frame_workcell(meshcat)
         print(f"Meshcat (collaboration phase, live): {meshcat.web_url()}")
     say = lambda text: print(text, flush=True)  # noqa: E731
-    say("Teaching phase (simulated):")
+    n = scenario.teaching.demonstrations
+    where = "one after the other" if client is None else "on the Dask cluster"
+    say(f"Teaching phase (simulated, {n} demonstration(s) {where}):")
+    demonstrations = [_start(client, simulate_demonstration, scenario, k, priority=1)
+                      for k in range(n)]
+    alone = _start(client, simulate_alone, scenario) if scenario.collaboration.compare_alone else None
     teaching = PhaseTiming()
-    logs, paths = simulate_teaching(scenario, out, say, teaching)
+    logs, paths, problem = [], [], None
+    for k, demonstration in enumerate(demonstrations):
+        try:
+            done = demonstration.result()
+        except USER_ERRORS as e:        # the others' logs are still written
+            problem = problem or e
+            continue
+        for line in done.lines:
+            say(line)
+        teaching.add(done.timing)
+        log = done.value
+        path = write_demonstration_log(log, out / f"demonstration_{k + 1}.jsonl")
+        logs.append(log)
+        paths.append(path)
+        say(f"demonstration {k + 1}: {len(log.placements)} placements "
+            f"({', '.join(map(str, log.placement_sequence))}), {len(log.samples)} "
+            f"tracker frames -> {path}")
+    if problem is not None:
+        raise problem
     started = time.perf_counter()
     logs = read_demonstration_logs(paths)   # learn from the files, as a user's logs would be
     model = learn_task_model(logs, learning_settings(scenario), catalogue.part_kinds)
@@ -128,10 +176,15 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
     say("Collaboration phase (simulated):")
     collaboration = PhaseTiming()
     record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
-    if scenario.collaboration.compare_alone:
-        say("The same person alone (simulated, no robot):")
-        alone = PhaseTiming()
-        record.alone = simulate_alone(scenario, say, alone)
+    if alone is not None:
+        say("The same person alone (simulated, no robot"
+            + ("" if client is None else ", on the Dask cluster beside the collaboration") + "):")
+        done = alone.result()
+        for line in done.lines:
+            say(line)
+        alone_timing = PhaseTiming()
+        alone_timing.add(done.timing)
+        record.alone = done.value
     notes = [f"could not deliver {object_id}: {reason}"
              for object_id, arm, reason in workcell.arm_notes().failures]
     notes.append(arm_paths_text(workcell.arm_notes(), workcell.arm_waits(), workcell.arm_aheads(),
@@ -145,7 +198,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool):
     timing = {phase: f"{t.wall_s:.1f} s wall, {t.simulated_s:.1f} s simulated, real-time factor "
                      f"{t.real_time_factor:.2f}"
               for phase, t in (("teaching", teaching), ("collaboration", collaboration))
-              + ((("alone", alone),) if scenario.collaboration.compare_alone else ())}
+              + ((("alone", alone_timing),) if alone is not None else ())}
     timing["learning"] = f"{learn_s * 1e3:.0f} ms"
     return model, extended, record, paths, timing, files, notes, list(workcell.violations())
 

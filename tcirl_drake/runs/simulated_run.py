@@ -1,23 +1,28 @@
-"""The main job in simulation: teach, learn, extend, collaborate (issue 5's loop).
+"""The main job in simulation: teach, learn, extend, collaborate.
 
 1. Teaching: for each demonstration a fresh workcell; the simulated person fills the small
    grid in their style while the robot stands by; the hand-tracking sensor's samples and
-   the estimator's placements become a demonstration log, written to the output folder.
+   the estimator's placements become a demonstration log, which the main job writes to
+   the output folder.
 2. Learning from those logs only (never from the scenario's ground truth), and extension
    to the collaboration grid without retraining.
 3. Collaboration: a fresh workcell with the policy; the person makes their first
    placements, then the robot assists step by step until the grid is full, the stock
    cannot serve the next step, or the time limit is reached.
+4. The same person alone on the collaboration's task, to measure the assistance against.
+
+The demonstrations and the person alone depend on nothing but the scenario, so each can
+run in a process of its own (``Simulated`` is what comes back); the collaboration runs in
+the caller's process, which holds Meshcat.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 from tcirl_drake.learning.assistance import Assistance, NoAssistance
-from tcirl_drake.learning.demo_log import DemonstrationLog, write_demonstration_log
+from tcirl_drake.learning.demo_log import DemonstrationLog
 from tcirl_drake.learning.model import END, ExtendedTaskModel
 from tcirl_drake.learning.online import belief_changes
 from tcirl_drake.runs.fluency import Fluency, StepFluency, lower_bound_s, measure_fluency
@@ -53,32 +58,34 @@ def _human_done(workcell: Workcell, n: int) -> bool:
     return len(workcell.task_state().placed) >= n and workcell.human.idle(context)
 
 
-def simulate_teaching(scenario: Scenario, output_dir: Path, progress: Callable[[str], None],
-                      timing: PhaseTiming) -> tuple[list[DemonstrationLog], list[Path]]:
+@dataclass
+class Simulated:
+    """What one simulation sends back from the process it ran in (a Dask worker or this
+    one): its result, its timing (``run``'s wall_s and simulated_s) and the progress
+    lines it would have printed, for the caller to print."""
+    value: object
+    timing: dict
+    lines: list[str] = field(default_factory=list)
+
+
+def simulate_demonstration(scenario: Scenario, k: int) -> Simulated:
+    """Demonstration ``k`` (from 0) on a fresh workcell: the simulated person fills the
+    teaching grid while the robot stands by; the value is its DemonstrationLog (what the
+    tracker and the estimator saw, kept up to the failure if the simulation failed)."""
     grid = scenario.teaching.grid.grid()
-    catalogue = scenario.workcell.catalogue()
-    logs, paths = [], []
-    for k in range(scenario.teaching.demonstrations):
-        workcell = build_workcell(scenario, grid, scenario.teaching.human, fetch_all=True,
-                                  variety=k)
-        result = run(workcell, lambda w: _human_done(w, grid.n), grid.n * SECONDS_PER_PLACEMENT,
-                     progress=_placement_progress(progress, f"demonstration {k + 1}", grid.n))
-        timing.add(result)
-        if result["failed"]:
-            progress(f"demonstration {k + 1}: {result['failed']}; its log keeps what was "
-                     f"recorded until then")
-        placements = list(workcell.estimator.GetOutputPort("placements").Eval(
-            workcell.estimator.GetMyContextFromRoot(workcell.context)))
-        log = DemonstrationLog(grid, scenario.sensor.rate_hz, catalogue,
-                               workcell.tracker_samples(), placements,
-                               source=f"simulated demonstration {k + 1}")
-        path = write_demonstration_log(log, output_dir / f"demonstration_{k + 1}.jsonl")
-        logs.append(log)
-        paths.append(path)
-        progress(f"demonstration {k + 1}: {len(placements)} placements "
-                 f"({', '.join(map(str, log.placement_sequence))}), {len(log.samples)} "
-                 f"tracker frames -> {path}")
-    return logs, paths
+    label = f"demonstration {k + 1}"
+    lines: list[str] = []
+    workcell = build_workcell(scenario, grid, scenario.teaching.human, fetch_all=True, variety=k)
+    result = run(workcell, lambda w: _human_done(w, grid.n), grid.n * SECONDS_PER_PLACEMENT,
+                 progress=_placement_progress(lines.append, label, grid.n))
+    if result["failed"]:
+        lines.append(f"{label}: {result['failed']}; its log keeps what was recorded until then")
+    placements = list(workcell.estimator.GetOutputPort("placements").Eval(
+        workcell.estimator.GetMyContextFromRoot(workcell.context)))
+    log = DemonstrationLog(grid, scenario.sensor.rate_hz, scenario.workcell.catalogue(),
+                           workcell.tracker_samples(), placements,
+                           source=f"simulated demonstration {k + 1}")
+    return Simulated(log, result, lines)
 
 
 def _placement_progress(progress, label: str, total: int):
@@ -218,26 +225,27 @@ def _watch_for_stall(w: Workcell, record: CollaborationRecord, mark: _StallWatch
            f"state does not count it (the part is not resting in its cell)" if unseen else ""))
 
 
-def simulate_alone(scenario: Scenario, progress: Callable[[str], None],
-                   timing: PhaseTiming) -> Fluency | None:
+def simulate_alone(scenario: Scenario) -> Simulated:
     """The collaboration's person doing the collaboration's task alone (fetching every
     part and fastener from the stack, no robot), measured like the assisted steps: from
-    the person's ``human_first_placements``-th placement on. None when it did not get there."""
+    the person's ``human_first_placements``-th placement on. The value is that Fluency,
+    None when it did not get there."""
     grid = scenario.collaboration.grid.grid()
     first = scenario.collaboration.human_first_placements
     workcell = build_workcell(scenario, grid, scenario.collaboration_human, fetch_all=True)
     activity: list[tuple[float, bool]] = []
+    lines: list[str] = []
 
     def watch(w: Workcell) -> None:
         report(w)
         activity.append((w.context.get_time(), w.human.active(w.human.GetMyContextFromRoot(w.context))))
-    report = _placement_progress(progress, "alone", grid.n)
+    report = _placement_progress(lines.append, "alone", grid.n)
     result = run(workcell, lambda w: _human_done(w, grid.n), grid.n * SECONDS_PER_PLACEMENT,
                  chunk=0.05, progress=watch)
-    timing.add(result)
     if result["failed"]:
-        progress(f"alone: {result['failed']}")
-    return _fluency(workcell, [(t, person, False) for t, person in activity], first)
+        lines.append(f"alone: {result['failed']}")
+    return Simulated(_fluency(workcell, [(t, person, False) for t, person in activity], first),
+                     result, lines)
 
 
 def _fluency(workcell: Workcell, activity: list[tuple[float, bool, bool]],
