@@ -57,7 +57,8 @@ def test_sensor_reports_the_object_lifted_in_each_hand(scene):
 def test_an_object_on_the_desk_near_a_hand_is_not_held(scene):
     sensor = HandTrackingSensor(scene, resting_heights=_rest(scene))
     x, y, _ = scene.slots["part_red_hex_1"]
-    _, context = _run(sensor, _poses(scene, hands=((0.5, -0.2, 0.2), (x, y, 0.05))), 0.05)
+    # still beside the palm for longer than the co-motion window: only the lift tells
+    _, context = _run(sensor, _poses(scene, hands=((0.5, -0.2, 0.2), (x, y, 0.05))), 0.3)
     assert sensor.GetOutputPort("held_objects").Eval(context) == (None, None)
 
 

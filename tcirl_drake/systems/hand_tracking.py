@@ -71,6 +71,8 @@ class HandTrackingSensor(LeafSystem):
         self._names = ["left", "right"] + sorted(scene.object_bodies)
         self._bodies = np.array([scene.hand_bodies["left"], scene.hand_bodies["right"]]
                                 + [scene.object_bodies[k] for k in self._names[2:]])
+        # an object above this is off the desk (or off whatever it rests on)
+        self._lifted_z = np.array([self._rest[k] + LIFT_CLEARANCE for k in self._names[2:]])
         self._history = self.DeclareDiscreteState(np.full((self._window + 1) * len(self._names) * 3,
                                                           np.nan))
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._frame)
@@ -78,23 +80,19 @@ class HandTrackingSensor(LeafSystem):
         self.DeclareAbstractOutputPort("held_objects", lambda: AbstractValue.Make((None, None)),
                                        self._output_held)
 
-    def held_by_geometry(self, now: dict, before: dict | None = None) -> tuple[str | None, str | None]:
-        """The object each hand holds, from positions alone (no noise): near the palm,
-        lifted, and (given the positions ``before``) moving with the hand."""
-        out = []
-        for side in ("left", "right"):
-            palm = now[side]
-            best, best_d = None, GRASP_RADIUS
-            for object_id in self._scene.object_bodies:
-                p = now[object_id]
-                d = float(np.linalg.norm(p - palm))
-                if d >= best_d or p[2] <= self._rest[object_id] + LIFT_CLEARANCE:
-                    continue
-                if before is not None and np.linalg.norm(
-                        (p - before[object_id]) - (palm - before[side])) > CO_MOTION_M:
-                    continue
-                best, best_d = object_id, d
-            out.append(best)
+    def held_by_geometry(self, frame: np.ndarray, before: np.ndarray | None = None
+                         ) -> tuple[str | None, str | None]:
+        """The object each hand holds, from positions alone (no noise; ``frame`` is [body,
+        xyz] in the order of ``_names``): the nearest object near the palm that is lifted
+        and (given the positions ``before``) moving with the hand."""
+        palms, objects = frame[:2], frame[2:]
+        distance = np.linalg.norm(objects[None, :, :] - palms[:, None, :], axis=2)   # [hand, object]
+        held = (distance < GRASP_RADIUS) & (objects[:, 2] > self._lifted_z)[None, :]
+        if before is not None:
+            drift = (objects - before[2:])[None, :, :] - (palms - before[:2])[:, None, :]
+            held &= np.linalg.norm(drift, axis=2) <= CO_MOTION_M
+        out = [self._names[2 + int(np.argmin(np.where(held[h], distance[h], np.inf)))]
+               if held[h].any() else None for h in range(2)]
         return out[0], out[1]
 
     def _frame(self, context, state):
@@ -108,13 +106,12 @@ class HandTrackingSensor(LeafSystem):
             if self._dropout or self._noise or self._misid else None   # 30 us a frame
         if self._dropout and rng.random() < self._dropout:
             return                                   # the tracker lost this frame
-        now = dict(zip(self._names, frame))
-        positions = np.concatenate([now["left"], now["right"]])
+        positions = frame[:2].ravel()          # the left hand's, then the right's (names[:2])
         if self._noise:
             positions = positions + rng.normal(0.0, self._noise, 6)
         # Until a whole window has been seen, nothing can be shown to move with a hand.
         held = [None, None] if not np.all(np.isfinite(history[0])) else \
-            list(self.held_by_geometry(now, dict(zip(self._names, history[0]))))
+            list(self.held_by_geometry(frame, history[0]))
         for k, object_id in enumerate(held):
             if object_id is not None and self._misid and rng.random() < self._misid:
                 held[k] = self._ids[rng.integers(len(self._ids))]

@@ -163,8 +163,10 @@ class SafetyMonitor(LeafSystem):
         # the pairs whose bounding spheres are compared: an arm link against an object, the
         # other arm or a palm (the robot's body against the objects is a box test, below)
         arm = (kind == "left") | (kind == "right")
-        self._watched = (arm[:, None] & ((kind == "object") | (kind == "palm"))[None, :]) | \
+        watched = (arm[:, None] & ((kind == "object") | (kind == "palm"))[None, :]) | \
             ((kind == "left")[:, None] & (kind == "right")[None, :])
+        self._pair_i, self._pair_j = np.nonzero(watched)
+        self._pair_reach2 = self._reach[self._pair_i, self._pair_j] ** 2
         self._object_slice = slice(n_arm + n_base, n_arm + n_base + n_obj)
         self._body_rows = slice(n_arm, n_arm + n_base)
         # The robot's body is welded in place: each of its geometries as a box in the world
@@ -187,6 +189,9 @@ class SafetyMonitor(LeafSystem):
             self._body_boxes.append(np.array(boxes))
         self._hand_body = dict(scene.hand_bodies)
         self._tcp_body = {arm: int(plant.GetBodyByName(f"gripper_{arm[0]}_base").index()) for arm in ARMS}
+        # where the grippers' and the palms' frames are in the frames measured each step
+        self._tcp_rows = [self._bodies.index(self._tcp_body[arm]) for arm in ARMS]
+        self._palm_rows = [self._bodies.index(self._hand_body[hand]) for hand in self._hand_body]
         self._query = self.DeclareAbstractInputPort("geometry_query", AbstractValue.Make(QueryObject()))
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._velocities = self.DeclareAbstractInputPort(
@@ -223,8 +228,10 @@ class SafetyMonitor(LeafSystem):
         t = context.get_time()
         frames = np.array([poses[b].GetAsMatrix34() for b in self._bodies])       # [k, 3, 4]
         centres = np.einsum("kij,kj->ki", frames[:, :, :3], self._local) + frames[:, :, 3]
-        gap = np.linalg.norm(centres[:, None, :] - centres[None, :, :], axis=2)
-        near = self._watched & (gap < self._reach)
+        near = np.zeros((len(self._parts), len(self._parts)), dtype=bool)
+        apart = centres[self._pair_i] - centres[self._pair_j]
+        close = np.einsum("ki,ki->k", apart, apart) < self._pair_reach2
+        near[self._pair_i[close], self._pair_j[close]] = True
         objects = centres[self._object_slice]
         radii = self._radius[self._object_slice] + MIN_CLEARANCE
         for k, boxes in enumerate(self._body_boxes):   # the robot's body: box against sphere
@@ -245,19 +252,21 @@ class SafetyMonitor(LeafSystem):
             what = f"the left and right arms ({a.name}, {b.name})" if _arm_of(b.name) else \
                 f"{a.name} and {b.name}"
             note("clearance", what, distance, MIN_CLEARANCE, min)
+        # each TCP against each palm's origin, from the frames above: [arm, hand]
+        tcps = frames[self._tcp_rows, :, 2] * TCP_OFFSET + frames[self._tcp_rows, :, 3]
+        palms = frames[self._palm_rows, :, 3]
+        offsets = tcps[:, None, :] - palms[None, :, :]
+        within = np.einsum("ahi,ahi->ah", offsets, offsets) < NEAR_HAND ** 2
         velocities = None
-        for arm, index in self._tcp_body.items():
-            X = poses[index]
-            tcp = X.multiply(np.array([0.0, 0.0, TCP_OFFSET]))
-            near = [hand for hand, body in self._hand_body.items()
-                    if np.linalg.norm(poses[body].translation() - tcp) < NEAR_HAND]
-            if not near:
-                continue
+        for a in np.nonzero(within.any(axis=1))[0]:
+            arm, index = ARMS[a], self._tcp_body[ARMS[a]]
+            near_hands = [hand for h, hand in enumerate(self._hand_body) if within[a, h]]
             velocities = velocities or self._velocities.Eval(context)
             V = velocities[index]
-            speed = float(np.linalg.norm(V.translational() + np.cross(V.rotational(), tcp - X.translation())))
+            lever = tcps[a] - frames[self._tcp_rows[a], :, 3]
+            speed = float(np.linalg.norm(V.translational() + np.cross(V.rotational(), lever)))
             if speed > NEAR_HAND_SPEED:
-                note("speed", f"the {arm} TCP near the person's {' and '.join(near)} hand",
+                note("speed", f"the {arm} TCP near the person's {' and '.join(near_hands)} hand",
                      speed, NEAR_HAND_SPEED, max)
         return found
 
