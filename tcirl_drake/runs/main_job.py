@@ -142,8 +142,8 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
         print(f"Meshcat (collaboration phase, live): {meshcat.web_url()}")
     say = lambda text: print(text, flush=True)  # noqa: E731
     n = scenario.teaching.demonstrations
-    where = "one after the other" if client is None else "on the Dask cluster"
-    say(f"Teaching phase (simulated, {n} demonstration(s) {where}):")
+    say(f"Teaching phase (simulated, {n} demonstration(s) "
+        f"{'one after the other' if client is None else 'on the Dask cluster'}):")
     demonstrations = [_start(client, simulate_demonstration, scenario, k, priority=1)
                       for k in range(n)]
     alone = _start(client, simulate_alone, scenario) if scenario.collaboration.compare_alone else None
@@ -195,8 +195,11 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
         replay = out / scenario.visualization.replay_file
         replay.write_text(meshcat.StaticHtml())
         files.append(replay)
+    where = {} if client is None else {
+        "teaching": f" (the {n} simulations' own, side by side on the Dask cluster)",
+        "alone": " (on the Dask cluster, beside the collaboration)"}
     timing = {phase: f"{t.wall_s:.1f} s wall, {t.simulated_s:.1f} s simulated, real-time factor "
-                     f"{t.real_time_factor:.2f}"
+                     f"{t.real_time_factor:.2f}{where.get(phase, '')}"
               for phase, t in (("teaching", teaching), ("collaboration", collaboration))
               + ((("alone", alone_timing),) if alone is not None else ())}
     timing["learning"] = f"{learn_s * 1e3:.0f} ms"
