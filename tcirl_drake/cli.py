@@ -234,8 +234,19 @@ def _render_svg(dot_file: Path) -> None:
 def _dask_arguments(parser, what: str = "the runs") -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help=f"an existing Dask scheduler for {what} (default: a local cluster)")
-    parser.add_argument("--workers", type=int,
+    parser.add_argument("--workers", type=_worker_count,
                         help="worker processes of the local cluster (default: one per core)")
+
+
+def _worker_count(text: str) -> int:
+    """A cluster of no workers would wait for one for ever."""
+    try:
+        count = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of worker processes, not {text!r}") from None
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {count}")
+    return count
 
 
 def build_parser() -> argparse.ArgumentParser:

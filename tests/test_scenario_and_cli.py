@@ -136,3 +136,15 @@ def test_user_errors_are_one_line_and_exit_2(tmp_path):
     result = subprocess.run([sys.executable, "-m", "tcirl_drake.cli", "learn",
                              str(tmp_path / "nothing.jsonl")], capture_output=True, text=True)
     assert result.returncode == 2 and "no such file" in result.stderr
+
+
+@pytest.mark.parametrize("workers", ["0", "-1", "two"])
+def test_a_cluster_of_no_workers_is_refused_before_anything_runs(tmp_path, capsys, workers):
+    # a local cluster without workers would wait for one for ever
+    for command in (["run", str(PAPER)], ["table3", "--scripted"], ["sweep", "x.yaml"]):
+        with pytest.raises(SystemExit) as stop:
+            main(command + ["--out", str(tmp_path / "o"), "--workers", workers])
+        assert stop.value.code == 2
+        err = capsys.readouterr().err
+        assert "argument --workers: must be" in err and "Traceback" not in err, err
+    assert not (tmp_path / "o").exists()
