@@ -127,8 +127,34 @@ def _start(client, function, *args, priority: int = 0):
     return client.submit(function, *args, pure=False, priority=priority)
 
 
-def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=None):
+def _write_demonstrations(demonstrations, out: Path, say) -> tuple[list[Path], object]:
+    """Each demonstration's log written to ``out`` as its simulation comes back, with its
+    progress lines; (the paths, their PhaseTiming). A demonstration that ended in a user's
+    mistake is raised once the others' logs are written."""
     from tcirl_drake.learning.demo_log import write_demonstration_log
+    from tcirl_drake.runs.simulated_run import PhaseTiming
+
+    timing, paths, problem = PhaseTiming(), [], None
+    for k, demonstration in enumerate(demonstrations):
+        try:
+            done = demonstration.result()
+        except USER_ERRORS as e:
+            problem = problem or e
+            continue
+        for line in done.lines:
+            say(line)
+        timing.add(done.timing)
+        log = done.value
+        paths.append(write_demonstration_log(log, out / f"demonstration_{k + 1}.jsonl"))
+        say(f"demonstration {k + 1}: {len(log.placements)} placements "
+            f"({', '.join(map(str, log.placement_sequence))}), {len(log.samples)} "
+            f"tracker frames -> {paths[-1]}")
+    if problem is not None:
+        raise problem
+    return paths, timing
+
+
+def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=None):
     from tcirl_drake.runs.simulated_run import (PhaseTiming, simulate_alone, simulate_collaboration,
                                                 simulate_demonstration)
 
@@ -147,26 +173,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
     demonstrations = [_start(client, simulate_demonstration, scenario, k, priority=1)
                       for k in range(n)]
     alone = _start(client, simulate_alone, scenario) if scenario.collaboration.compare_alone else None
-    teaching = PhaseTiming()
-    logs, paths, problem = [], [], None
-    for k, demonstration in enumerate(demonstrations):
-        try:
-            done = demonstration.result()
-        except USER_ERRORS as e:        # the others' logs are still written
-            problem = problem or e
-            continue
-        for line in done.lines:
-            say(line)
-        teaching.add(done.timing)
-        log = done.value
-        path = write_demonstration_log(log, out / f"demonstration_{k + 1}.jsonl")
-        logs.append(log)
-        paths.append(path)
-        say(f"demonstration {k + 1}: {len(log.placements)} placements "
-            f"({', '.join(map(str, log.placement_sequence))}), {len(log.samples)} "
-            f"tracker frames -> {path}")
-    if problem is not None:
-        raise problem
+    paths, teaching = _write_demonstrations(demonstrations, out, say)
     started = time.perf_counter()
     logs = read_demonstration_logs(paths)   # learn from the files, as a user's logs would be
     model = learn_task_model(logs, learning_settings(scenario), catalogue.part_kinds)
