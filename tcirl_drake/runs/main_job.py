@@ -127,6 +127,15 @@ def _start(client, function, *args, priority: int = 0):
     return client.submit(function, *args, pure=False, priority=priority)
 
 
+def _report(done, say, timing):
+    """A simulation that came back (simulated_run.Simulated): its progress lines printed,
+    its time added to the phase's ``timing``."""
+    for line in done.lines:
+        say(line)
+    timing.add(done.timing)
+    return done
+
+
 def _write_demonstrations(demonstrations, out: Path, say) -> tuple[list[Path], object]:
     """Each demonstration's log written to ``out`` as its simulation comes back, with its
     progress lines; (the paths, their PhaseTiming). A demonstration that ended in a user's
@@ -141,9 +150,7 @@ def _write_demonstrations(demonstrations, out: Path, say) -> tuple[list[Path], o
         except USER_ERRORS as e:
             problem = problem or e
             continue
-        for line in done.lines:
-            say(line)
-        timing.add(done.timing)
+        _report(done, say, timing)
         log = done.value
         paths.append(write_demonstration_log(log, out / f"demonstration_{k + 1}.jsonl"))
         say(f"demonstration {k + 1}: {len(log.placements)} placements "
@@ -186,12 +193,8 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
     if alone is not None:
         say("The same person alone (simulated, no robot"
             + ("" if client is None else ", on the Dask cluster beside the collaboration") + "):")
-        done = alone.result()
-        for line in done.lines:
-            say(line)
         alone_timing = PhaseTiming()
-        alone_timing.add(done.timing)
-        record.alone = done.value
+        record.alone = _report(alone.result(), say, alone_timing).value
     notes = [f"could not deliver {object_id}: {reason}"
              for object_id, arm, reason in workcell.arm_notes().failures]
     notes.append(arm_paths_text(workcell.arm_notes(), workcell.arm_waits(), workcell.arm_aheads(),
