@@ -359,3 +359,45 @@ def test_a_pair_goes_by_both_arms_at_once_unless_both_lie_on_one_arms_half():
     assert not both_arms_at_once(at(0.055), "right", at(0.22), "left")   # one arm, in turn
     assert not both_arms_at_once(at(-0.055), "right", at(-0.22), "left")
     assert not both_arms_at_once(at(0.11), "right", at(-0.165), "right")  # one hand's arm
+
+
+def test_the_checkers_verdict_agrees_with_the_plants_signed_distances(station, clearance, planner,
+                                                                      at_ready):
+    # The arm's TCP at random points just over and beside the stack's objects: the checker
+    # (which sees each object without its feet) against the station's own plant (with them).
+    plant, rng = station.plant, np.random.default_rng(3)
+    context = station.create_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    yumi = plant.GetModelInstanceByName("yumi")
+    arm_bodies = {b for b in plant.GetBodyIndices(yumi)
+                  if (name := plant.get_body(b).name()).startswith("gripper_l_")
+                  or (name.startswith("yumi_link_") and name.endswith("_l"))}
+    inspector = station.scene_graph.model_inspector()
+    person = plant.GetModelInstanceByName("human")
+    near = clear = 0
+    samples = [(item, (item.position[0] + rng.uniform(-0.03, 0.03),
+                       item.position[1] + rng.uniform(-0.03, 0.03),
+                       GRASP_TCP_HEIGHT + rng.uniform(0.0, 0.02)))
+               for item in station.stock if item.position[1] > -0.05   # the left arm's half
+               for _ in range(2)]
+    for item, target in samples[::2]:
+        q = planner.solve("left", top_down(target), at_ready,
+                          clear=lambda q: Clearance(float("inf"))).q
+        plant.SetPositions(plant_context, yumi, q)
+        query = station.scene_graph.get_query_output_port().Eval(
+            station.scene_graph.GetMyContextFromRoot(context))
+        closest = float("inf")
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.02):
+            bodies = [plant.GetBodyFromFrameId(inspector.GetFrameId(g)) for g in (pair.id_A, pair.id_B)]
+            mine = [b.index() in arm_bodies for b in bodies]
+            if sum(mine) == 1 and not any(b.model_instance() == person for b in bodies):
+                closest = min(closest, pair.distance)
+        verdict = clearance.clear_at(q, "left")
+        if closest < MIN_CLEARANCE - 0.001:
+            near += 1
+            assert not verdict.ok and verdict.signed == pytest.approx(closest, abs=0.001), \
+                (item.id, target, closest, verdict)
+        elif closest > MIN_CLEARANCE + 0.001:
+            clear += 1
+            assert verdict.ok, (item.id, target, closest, verdict)
+    assert near >= 2 and clear >= 2, (near, clear)

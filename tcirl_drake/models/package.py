@@ -11,6 +11,7 @@ MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 PACKAGE_NAME = "tcirl_drake_models"
 YUMI_URL = f"package://{PACKAGE_NAME}/yumi/yumi.urdf"
 WORKSPACE = f"package://{PACKAGE_NAME}/workspace"
+PLANNING_FOLDER = "planning"   # workspace/planning: the objects as the planner sees them
 
 
 def add_model_package(parser) -> None:
@@ -50,6 +51,16 @@ def object_model_file(info: ObjectInfo) -> str:
     if isinstance(info.kind, PartKind):
         return f"{WORKSPACE}/part_{info.kind.get('colour')}_{info.kind.get('shape')}.sdf"
     return f"{WORKSPACE}/fastener_{info.kind.type}.sdf"
+
+
+def planning_model_url(url: str) -> str:
+    """The model the robot's planner loads for ``url``: an object's in workspace/planning
+    (the same model without the feet it stands on in the physics; see make_workspace.py),
+    anything else as it is."""
+    name = url.rsplit("/", 1)[-1]
+    if url == f"{WORKSPACE}/{name}" and (MODELS_DIR / "workspace" / PLANNING_FOLDER / name).is_file():
+        return f"{WORKSPACE}/{PLANNING_FOLDER}/{name}"
+    return url
 
 
 def object_body_name(info: ObjectInfo) -> str:

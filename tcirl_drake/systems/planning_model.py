@@ -1,7 +1,8 @@
 """PlanningModel: the workcell as the robot's planner sees it, on Drake's planning stack.
 
 One ``RobotDiagram`` (``RobotDiagramBuilder``) built from the station's own model
-directives, and one ``SceneGraphCollisionChecker`` on it. Every collision question of the
+directives, each object loaded without the feet it stands on in the physics
+(``planning_model_url``), and one ``SceneGraphCollisionChecker`` on it. Every collision question of the
 planning goes to that checker: whether an IK solution is clear, whether a joint-space move
 is, and, for a move that is not, how close it comes and to what. The person's palms are in
 the model but out of the checker's questions (filtered, and far below the desk in its q):
@@ -24,6 +25,7 @@ Both arms are checked at every sample of a move, the one standing still too.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -34,7 +36,7 @@ from pydrake.multibody.tree import SpatialInertia
 from pydrake.planning import RobotDiagramBuilder, SceneGraphCollisionChecker
 
 from tcirl_drake.models.package import (add_model_package, object_body_name,
-                                        object_model_file)
+                                        object_model_file, planning_model_url)
 from tcirl_drake.models.yumi import ARM_SIDE
 from tcirl_drake.task.stock import Stock
 
@@ -42,13 +44,15 @@ MIN_CLEARANCE = 0.005     # m: the robot's closest approach to anything it is no
 EDGE_STEP = 0.02          # rad: the checker's step along a joint-space move
 LIFTED_M = 0.06           # an object's centre this high is held by something: on the desk
                           # 11-16 mm, a fastener on its part in the grid about 37 mm
-DESK_GRAZE = 0.004        # m: what a gripper carries may reach this far into the desk: it
-                          # stands on feet 1 mm below its base as it is lifted, and IK puts
-                          # the TCP within 2 mm of the grasp height
+DESK_GRAZE = 0.004        # m: what a gripper carries may reach this far into the desk: its
+                          # base is 1 mm above the desk (on its feet) as it is lifted, and IK
+                          # puts the TCP within 2 mm of the grasp height
 SELF_TOUCH = 0.002        # m: an arm's own links may touch this deep (their capsules are the
                           # model's, r 5 cm, not the real links; the joint limits keep them apart)
 OFF = -10.0               # m: the padding of a pair that is not to be checked
-AWAY = RigidTransform([0.0, 0.0, -10.0])   # where an object out of the check is put
+AWAY = RigidTransform([0.0, 0.0, -10.0])   # where the objects out of the check go: the
+AWAY_APART = 0.2          # first there, each next this much further along x (m); piled up in
+                          # one place, their pairs made a check half as slow again
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,15 @@ def arm_of(body_name: str) -> str | None:
     return None
 
 
+def _as_planned(directives: ModelDirectives) -> ModelDirectives:
+    """``directives`` with each object's model as the planner sees it (``planning_model_url``)."""
+    out = copy.deepcopy(directives)
+    for directive in out.directives:
+        if directive.add_model is not None:
+            directive.add_model.file = planning_model_url(directive.add_model.file)
+    return out
+
+
 class PlanningModel:
     def __init__(self, directives: ModelDirectives, stock: Stock,
                  grasp_offsets: dict[str, RigidTransform], station_bodies: dict[str, int],
@@ -91,7 +104,7 @@ class PlanningModel:
         self._station_hands = station_hands or {}
         builder = RobotDiagramBuilder(time_step=0.0)
         add_model_package(builder.parser())
-        ProcessModelDirectives(directives, builder.plant(), builder.parser())
+        ProcessModelDirectives(_as_planned(directives), builder.plant(), builder.parser())
         self._yumi = builder.plant().GetModelInstanceByName("yumi")
         carried = self._add_carried_bodies(builder, stock, grasp_offsets)
         self.diagram = builder.Build()
@@ -113,9 +126,9 @@ class PlanningModel:
         self._grasp_offsets = grasp_offsets
         self._seen = plant.GetPositions(self.diagram.plant_context(self.diagram.CreateDefaultContext()))
         self._away = self._seen.copy()
-        away = self._free_body_q(AWAY)
-        for o in self._bodies:
-            self._away[self._object_q[o]] = away
+        for k, o in enumerate(self._bodies):
+            self._away[self._object_q[o]] = self._free_body_q(
+                RigidTransform([k * AWAY_APART, 0.0, 0.0]) @ AWAY)
         # each palm's x, y, z slides, and where the palm is with them at 0
         self._palms = {side: plant.GetBodyByName(f"{side}_hand") for side in ("left", "right")}
         self._hand_q = {side: np.array([plant.GetJointByName(f"{side}_hand_{axis}").position_start()
