@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -44,7 +45,8 @@ def _cmd_run(args) -> int:
         result = run_scenario(scenario, out, scripted=True)
     else:
         from tcirl_drake.runs.sweep import dask_client
-        with dask_client(args.scheduler, args.workers) as client:
+        workers = run_workers(args.workers, scenario.teaching.demonstrations, os.cpu_count() or 1)
+        with dask_client(args.scheduler, workers) as client:
             result = run_scenario(scenario, out, meshcat=not args.no_meshcat, client=client)
     elapsed = time.perf_counter() - started
     print()
@@ -231,11 +233,20 @@ def _render_svg(dot_file: Path) -> None:
     print(f"wrote {svg}")
 
 
-def _dask_arguments(parser, what: str = "the runs") -> None:
+def run_workers(asked: int | None, demonstrations: int, cores: int) -> int:
+    """The local cluster of a simulated ``run``: as ``asked``, else one worker per
+    demonstration and at least one per core. The collaboration waits for every
+    demonstration, so all of them at once (three on two cores) end sooner than two and
+    then the third (paper_4x3: 43.5 s against 61.7 s); the person alone, which nothing
+    waits for, takes the first worker free."""
+    return asked or max(cores, demonstrations)
+
+
+def _dask_arguments(parser, what: str = "the runs", workers: str = "one per core") -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help=f"an existing Dask scheduler for {what} (default: a local cluster)")
     parser.add_argument("--workers", type=_worker_count,
-                        help="worker processes of the local cluster (default: one per core)")
+                        help=f"worker processes of the local cluster (default: {workers})")
 
 
 def _worker_count(text: str) -> int:
@@ -259,7 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scripted", action="store_true",
                      help="no physics: scripted demonstrations and collaboration (fast)")
     run.add_argument("--no-meshcat", action="store_true", help="no live Meshcat and no replay file")
-    _dask_arguments(run, "the demonstrations and the person alone")
+    _dask_arguments(run, "the demonstrations and the person alone",
+                    "one per demonstration, at least one per core")
     run.set_defaults(func=_cmd_run)
     learn = sub.add_parser("learn", help="learn from your own demonstration logs")
     learn.add_argument("logs", nargs="+", help="demonstration logs (JSON Lines, see README)")

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from tcirl_drake.cli import main
+from tcirl_drake.cli import main, run_workers
 from tcirl_drake.workcell.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -148,3 +148,10 @@ def test_a_cluster_of_no_workers_is_refused_before_anything_runs(tmp_path, capsy
         err = capsys.readouterr().err
         assert "argument --workers: must be" in err and "Traceback" not in err, err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_run_simulates_every_demonstration_at_once_unless_told_otherwise():
+    # the collaboration waits for the last demonstration: none of them waits for a worker
+    assert run_workers(None, demonstrations=3, cores=2) == 3
+    assert run_workers(None, demonstrations=3, cores=8) == 8
+    assert run_workers(1, demonstrations=3, cores=2) == 1
