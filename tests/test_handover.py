@@ -43,9 +43,12 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
         return 11 in w.human.placed_by_me(h) and w.human.idle(h) and 11 in w.task_state().placed
 
     ports = []     # (handling, grasp) of the controller whenever they change
+    chunks = []    # after each chunk: the objects asleep (workcell/resting.py), the grasp
 
     def watch(w):
         c = w.controller.GetMyContextFromRoot(w.context)
+        chunks.append((w.resting.asleep(w.station.plant.GetMyContextFromRoot(w.context)),
+                       w.controller.GetOutputPort("grasp").Eval(c)))
         now = (w.controller.GetOutputPort("handling").Eval(c), w.controller.GetOutputPort("grasp").Eval(c))
         if not ports or ports[-1] != now:
             ports.append(now)
@@ -65,6 +68,13 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
                 seen.append((handling[k], grasp[k]))
         assert seen == [(object_id, None), (object_id, object_id), (None, None)]
     assert ports[-1] == ((None, None), (None, None))
+    # Both slept on the stack until an arm came for them, and had woken before its gripper
+    # closed on them; most of the stack slept through the run.
+    for k, object_id in enumerate(("part_blue_hex_1", "fastener_hex_3")):
+        assert object_id in chunks[0][0]
+        grasped = next(i for i, (_, grasp) in enumerate(chunks) if grasp[k] == object_id)
+        assert object_id not in chunks[grasped - 1][0]
+    assert np.mean([len(a) for a, _ in chunks]) > len(stock) - 8
     # The monitor measured the run in the plant; whatever it found names bodies and times.
     for v in workcell.violations():
         assert v.kind in ("clearance", "speed") and 0.0 <= v.start <= v.end <= timing["simulated_s"]

@@ -35,7 +35,7 @@ from pydrake.systems.framework import LeafSystem
 
 from tcirl_drake.models.yumi import TCP_OFFSET
 from tcirl_drake.systems.immutable import Immutable
-from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.systems.scene import SceneIndex, bounding_radius, bounding_sphere
 
 MIN_CLEARANCE = 0.005        # m, between the robot and what it is not handling, and arm to arm
 NEAR_HAND = 0.20             # m: within this of a palm's centre the TCP must go slowly ...
@@ -87,23 +87,6 @@ def _arm_of(body_name: str) -> str:
     return {"l": "left", "r": "right"}[side]
 
 
-def _bounding_radius(shape) -> float:
-    """The radius of a sphere about a shape's origin that holds the whole shape."""
-    from pydrake.geometry import Capsule, Convex, Cylinder, Mesh, Sphere
-    if isinstance(shape, Box):
-        return 0.5 * float(np.linalg.norm([shape.width(), shape.depth(), shape.height()]))
-    if isinstance(shape, Capsule):
-        return shape.radius() + shape.length() / 2
-    if isinstance(shape, Cylinder):
-        return float(np.hypot(shape.radius(), shape.length() / 2))
-    if isinstance(shape, Sphere):
-        return shape.radius()
-    if isinstance(shape, (Convex, Mesh)):
-        hull = shape.GetConvexHull()       # in the shape's frame, scale applied
-        return max(float(np.linalg.norm(hull.vertex(k))) for k in range(hull.num_vertices()))
-    raise ValueError(f"the safety monitor has no bounding radius for a {type(shape).__name__}")
-
-
 @dataclass(frozen=True)
 class _Part:
     """Collision geometry of one body, as the monitor sees it: a bounding sphere (centre
@@ -123,15 +106,8 @@ class SafetyMonitor(LeafSystem):
         yumi = plant.GetModelInstanceByName("yumi")
 
         def part(name: str, body) -> _Part | None:
-            geometries = [g for g in plant.GetCollisionGeometriesForBody(body)
-                          if inspector.GetProximityProperties(g) is not None]
-            if not geometries:
-                return None
-            centres = [inspector.GetPoseInFrame(g).translation() for g in geometries]
-            centre = np.mean(centres, axis=0)
-            radius = max(np.linalg.norm(c - centre) + _bounding_radius(inspector.GetShape(g))
-                         for c, g in zip(centres, geometries))
-            return _Part(name, int(body.index()), centre, float(radius), tuple(geometries))
+            sphere = bounding_sphere(plant, inspector, body)
+            return None if sphere is None else _Part(name, int(body.index()), *sphere)
 
         self._arms: dict[str, list[_Part]] = {"left": [], "right": [], "": []}
         for index in plant.GetBodyIndices(yumi):
@@ -183,7 +159,7 @@ class SafetyMonitor(LeafSystem):
                     corners = np.array([X_WG.multiply(half * s) for s in
                                         np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)])
                 else:
-                    r = _bounding_radius(shape)
+                    r = bounding_radius(shape)
                     corners = X_WG.translation() + np.array([[-r] * 3, [r] * 3])
                 boxes.append((corners.min(axis=0), corners.max(axis=0)))
             self._body_boxes.append(np.array(boxes))

@@ -157,6 +157,8 @@ class WorkcellConfig:
 class SimulationConfig:
     time_step: float = 0.004     # 5 ms blew up once in a 4 x 3 run; see README
     discrete_contact_approximation: str = "sap"
+    sleep_resting_objects: bool = True   # lock the free joint of an object at rest that
+                                         # nothing comes near (workcell/resting.py)
 
 
 @dataclass

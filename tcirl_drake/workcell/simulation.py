@@ -3,7 +3,8 @@ the dual-arm controller and the simulated human wired to it, and the loop that r
 
 The loop advances the simulator in short chunks and, between them, switches the weld
 constraints so that each gripper and hand holds what its system says (Drake keeps a
-constraint's status in the plant context, so it is set from outside the systems). A
+constraint's status in the plant context, so it is set from outside the systems), and
+puts to sleep the objects at rest that nothing comes near (``resting.RestingObjects``). A
 handover is the moment the person's hand takes an object a gripper holds: the hand's weld
 goes on and the gripper's goes off in the same instant.
 """
@@ -21,6 +22,7 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from tcirl_drake.learning.model import ExtendedTaskModel
 from tcirl_drake.learning.scripted import same_shape_tool
+from tcirl_drake.workcell.resting import CHECK_PERIOD, RestingObjects
 from tcirl_drake.workcell.scenario import HumanConfig, Scenario
 from tcirl_drake.workcell.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE, Station,
                                  build_station, grasp_offset, resting_height)
@@ -48,6 +50,7 @@ class Workcell:
     policy: TcirlPolicy | None
     monitor: SafetyMonitor
     simulator: Simulator | None = None
+    resting: RestingObjects | None = None       # None: every object stays awake
     held: set = field(default_factory=set)      # active (grasper, object) welds
     handovers: list = field(default_factory=list)
     handed_over: set = field(default_factory=set)     # (gripper, object) given to a hand
@@ -177,6 +180,9 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
     station.diagram.set_name("tcirl_collaboration" if parts["policy"] else "tcirl_workcell")
     workcell = Workcell(station, **parts)
     workcell.simulator = Simulator(station.diagram, station.create_context())
+    if scenario.simulation.sleep_resting_objects:
+        workcell.resting = RestingObjects(station.plant, station.scene_graph,
+                                          SceneIndex.of(station.plant, station.stock))
     return workcell
 
 
@@ -225,6 +231,23 @@ def sync_grasps(workcell: Workcell) -> None:
     workcell.held = wanted
 
 
+def _advance(workcell: Workcell, until: float) -> None:
+    """The simulator advanced to ``until``; with sleeping objects, CHECK_PERIOD at a time,
+    each after waking the objects something may reach in it and putting the others to
+    sleep (``RestingObjects``)."""
+    simulator = workcell.simulator
+    if workcell.resting is None:
+        simulator.AdvanceTo(until)
+        return
+    plant_context = workcell.station.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    held = {o for _, o in workcell.held}
+    t = simulator.get_context().get_time()
+    while t < until - 1e-9:
+        workcell.resting.update(plant_context, held)
+        t = min(t + CHECK_PERIOD, until)
+        simulator.AdvanceTo(t)
+
+
 def run(workcell: Workcell, until: Callable[[Workcell], bool], max_time: float,
         chunk: float = 0.02, progress: Callable[[Workcell], None] | None = None) -> dict:
     """Advance until ``until(workcell)`` or ``max_time`` simulated seconds; returns timing,
@@ -236,7 +259,7 @@ def run(workcell: Workcell, until: Callable[[Workcell], bool], max_time: float,
     while simulator.get_context().get_time() < max_time and not until(workcell):
         t = simulator.get_context().get_time()
         try:
-            simulator.AdvanceTo(t + chunk)
+            _advance(workcell, t + chunk)
         except RuntimeError as e:
             failed = (f"the simulation failed at t = {t:.2f} s simulated "
                       f"({str(e).splitlines()[0]})")

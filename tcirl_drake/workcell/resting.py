@@ -1,0 +1,80 @@
+"""Objects at rest with nothing near them sleep: their free joint is locked.
+
+Most of a plant step went to the contact problem of the objects resting on the desk
+(paper_4x3: 36 objects, each on four feet), most of which nothing touches for most of a
+run. As rigid-body engines put resting bodies to sleep, an object here sleeps
+(``Joint.Lock``: SAP leaves a locked body's velocities, and so its contacts with the desk,
+out of the problem) while it is at rest and no arm link, palm or moving object comes
+within WAKE_GAP of it. It wakes (unlocked, at rest where it lay) as soon as one does,
+before anything can reach it: the loop checks every CHECK_PERIOD, in which nothing in
+the workcell moves WAKE_GAP (an arm's TCP goes at most 1.5 m/s, a hand's slides at most
+1.5 m/s each, so 2.6 m/s: 2.6 cm in 10 ms). An object a gripper or a hand holds never
+sleeps. Drake keeps a joint's lock in the plant context, so, like the welds, it is set
+from the loop between advances (``simulation.run``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.multibody.tree import BodyIndex
+
+from tcirl_drake.systems.scene import SceneIndex, bounding_sphere
+
+WAKE_GAP = 0.05        # m between the bounding spheres of an object and anything moving
+CHECK_PERIOD = 0.01    # s between checks
+REST_SPEED = 0.005     # m/s: an object slower than this (any point of it) is at rest
+
+
+class RestingObjects:
+    def __init__(self, plant, scene_graph, scene: SceneIndex):
+        inspector = scene_graph.model_inspector()
+        self._plant = plant
+        yumi = plant.GetModelInstanceByName("yumi")
+        movers = [plant.get_body(b) for b in plant.GetBodyIndices(yumi)
+                  if plant.get_body(b).name().startswith(("yumi_link_", "gripper_"))]
+        movers += [plant.get_body(BodyIndex(b)) for b in scene.hand_bodies.values()]
+        self._movers = [(int(b.index()), *bounding_sphere(plant, inspector, b)[:2])
+                        for b in movers if bounding_sphere(plant, inspector, b) is not None]
+        self._ids = list(scene.object_bodies)
+        bodies = [plant.get_body(BodyIndex(scene.object_bodies[o])) for o in self._ids]
+        self._objects = [(int(b.index()), *bounding_sphere(plant, inspector, b)[:2]) for b in bodies]
+        self._joints = [next(plant.get_joint(j) for j in plant.GetJointIndices(b.model_instance())
+                             if plant.get_joint(j).child_body().index() == b.index()) for b in bodies]
+        self._object_radius = np.array([r for _, _, r in self._objects])
+        self._mover_radius = np.array([r for _, _, r in self._movers])
+
+    def asleep(self, plant_context) -> frozenset[str]:
+        """The objects whose joints are locked."""
+        return frozenset(o for o, joint in zip(self._ids, self._joints) if joint.is_locked(plant_context))
+
+    def update(self, plant_context, held: frozenset[str] | set[str] = frozenset()) -> None:
+        """Put to sleep each object at rest with nothing within WAKE_GAP, wake every other
+        (``held``: the objects a gripper or a hand holds)."""
+        poses = self._plant.get_body_poses_output_port().Eval(plant_context)
+        velocities = self._plant.get_body_spatial_velocities_output_port().Eval(plant_context)
+
+        def centres(parts):
+            return np.array([poses[b].multiply(c) for b, c, _ in parts])
+        objects, movers = centres(self._objects), centres(self._movers)
+        speeds = np.array([np.linalg.norm(velocities[b].translational())
+                           + np.linalg.norm(velocities[b].rotational()) * r
+                           for b, _, r in self._objects])
+        moving = speeds >= REST_SPEED
+        near = (_gaps(objects, self._object_radius, movers, self._mover_radius) < WAKE_GAP).any(axis=1)
+        if moving.any():    # what a moving object may reach
+            k = np.nonzero(moving)[0]
+            gaps = _gaps(objects, self._object_radius, objects[k], self._object_radius[k])
+            gaps[k, np.arange(len(k))] = np.inf       # not itself
+            near |= (gaps < WAKE_GAP).any(axis=1)
+        awake = moving | near | np.array([o in held for o in self._ids])
+        for joint, wake in zip(self._joints, awake):
+            if wake and joint.is_locked(plant_context):
+                joint.Unlock(plant_context)
+            elif not wake and not joint.is_locked(plant_context):
+                joint.Lock(plant_context)
+
+
+def _gaps(centres, radii, others, other_radii) -> np.ndarray:
+    """[i, j]: the gap between sphere i and other sphere j (negative: they overlap)."""
+    return np.linalg.norm(centres[:, None, :] - others[None, :, :], axis=2) \
+        - radii[:, None] - other_radii[None, :]

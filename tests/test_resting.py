@@ -1,0 +1,92 @@
+"""Objects at rest that nothing comes near sleep (their free joints locked, out of SAP's
+contact problem) and wake before anything can reach them."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.systems.analysis import Simulator
+
+from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.workcell.resting import WAKE_GAP, RestingObjects
+from tcirl_drake.workcell.scenario import load_scenario
+from tcirl_drake.workcell.station import build_station
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def station():
+    return build_station(load_scenario(ROOT / "scenarios" / "paper_4x3.yaml"))
+
+
+def _resting(station) -> RestingObjects:
+    return RestingObjects(station.plant, station.scene_graph, SceneIndex.of(station.plant, station.stock))
+
+
+def _centre(station, context, object_id):
+    plant = station.plant
+    return plant.EvalBodyPoseInWorld(context, station.object_bodies[object_id]).translation()
+
+
+def _put_palm(station, context, hand, position):
+    plant = station.plant
+    palm = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(f"{hand}_hand")).translation()
+    for k, axis in enumerate("xyz"):
+        joint = plant.GetJointByName(f"{hand}_hand_{axis}")
+        joint.set_translation(context, joint.get_translation(context) + position[k] - palm[k])
+
+
+def test_the_stack_sleeps_and_a_palm_wakes_what_it_comes_near(station):
+    resting, plant = _resting(station), station.plant
+    context = plant.GetMyMutableContextFromRoot(station.create_context())
+    resting.update(context)
+    everything = {item.id for item in station.stock}
+    assert resting.asleep(context) == everything     # the arms and the hands are far away
+    target = "part_red_square_1"
+    centre = _centre(station, context, target)
+    home = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName("right_hand")).translation().copy()
+    _put_palm(station, context, "right", centre + [0.0, 0.0, 0.10])   # a palm 10 cm above it
+    resting.update(context)
+    awake = everything - resting.asleep(context)
+    assert target in awake
+    # only the objects near the palm woke
+    assert all(np.linalg.norm(_centre(station, context, o) - centre) < 0.1 + WAKE_GAP + 0.1
+               for o in awake), awake
+    _put_palm(station, context, "right", home)
+    resting.update(context)
+    assert resting.asleep(context) == everything
+
+
+def test_a_held_or_moving_object_stays_awake(station):
+    resting, plant = _resting(station), station.plant
+    context = plant.GetMyMutableContextFromRoot(station.create_context())
+    resting.update(context, held={"fastener_hex_2"})
+    assert "fastener_hex_2" not in resting.asleep(context)
+    body = station.object_bodies["part_blue_hex_1"]
+    resting.update(context)
+    assert "part_blue_hex_1" in resting.asleep(context)
+    plant.GetJointByName(body.name(), body.model_instance()).Unlock(context)
+    plant.SetFreeBodySpatialVelocity(context, body, SpatialVelocity(np.zeros(3), [0.0, 0.05, 0.0]))
+    resting.update(context)
+    assert "part_blue_hex_1" not in resting.asleep(context)
+
+
+def test_a_sleeping_object_is_held_where_it_lay_and_falls_once_woken(station):
+    # Lifted 2 cm off its slot and at rest, with nothing near: it sleeps in the air (the
+    # lock holds it), and the physics moves it again as soon as it wakes.
+    resting, plant = _resting(station), station.plant
+    simulator = Simulator(station.diagram, station.create_context())
+    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    body = station.object_bodies["part_yellow_hex_1"]
+    lifted = RigidTransform(plant.EvalBodyPoseInWorld(context, body).translation() + [0, 0, 0.02])
+    plant.SetFreeBodyPose(context, body, lifted)
+    resting.update(context)
+    assert "part_yellow_hex_1" in resting.asleep(context)
+    simulator.AdvanceTo(0.3)
+    assert np.allclose(plant.EvalBodyPoseInWorld(context, body).translation(), lifted.translation())
+    resting.update(context, held={"part_yellow_hex_1"})     # woken
+    simulator.AdvanceTo(0.6)
+    assert plant.EvalBodyPoseInWorld(context, body).translation()[2] < lifted.translation()[2] - 0.015
