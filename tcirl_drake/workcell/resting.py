@@ -42,6 +42,9 @@ class RestingObjects:
                              if plant.get_joint(j).child_body().index() == b.index()) for b in bodies]
         self._object_radius = np.array([r for _, _, r in self._objects])
         self._mover_radius = np.array([r for _, _, r in self._movers])
+        # the objects' bodies, then the movers': each bounding centre in its body's frame
+        self._bodies = [b for b, _, _ in self._objects + self._movers]
+        self._local = np.array([c for _, c, _ in self._objects + self._movers])
 
     def asleep(self, plant_context) -> frozenset[str]:
         """The objects whose joints are locked."""
@@ -52,13 +55,12 @@ class RestingObjects:
         (``held``: the objects a gripper or a hand holds)."""
         poses = self._plant.get_body_poses_output_port().Eval(plant_context)
         velocities = self._plant.get_body_spatial_velocities_output_port().Eval(plant_context)
-
-        def centres(parts):
-            return np.array([poses[b].multiply(c) for b, c, _ in parts])
-        objects, movers = centres(self._objects), centres(self._movers)
-        speeds = np.array([np.linalg.norm(velocities[b].translational())
-                           + np.linalg.norm(velocities[b].rotational()) * r
-                           for b, _, r in self._objects])
+        frames = np.array([poses[b].GetAsMatrix34() for b in self._bodies])     # [k, 3, 4]
+        centres = np.einsum("kij,kj->ki", frames[:, :, :3], self._local) + frames[:, :, 3]
+        objects, movers = centres[: len(self._ids)], centres[len(self._ids):]
+        twists = np.array([velocities[b].get_coeffs() for b in self._bodies[: len(self._ids)]])
+        speeds = np.linalg.norm(twists[:, 3:], axis=1) + \
+            np.linalg.norm(twists[:, :3], axis=1) * self._object_radius
         moving = speeds >= REST_SPEED
         near = (_gaps(objects, self._object_radius, movers, self._mover_radius) < WAKE_GAP).any(axis=1)
         if moving.any():    # what a moving object may reach
