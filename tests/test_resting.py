@@ -41,52 +41,57 @@ def _put_palm(station, context, hand, position):
 
 def test_the_stack_sleeps_and_a_palm_wakes_what_it_comes_near(station):
     resting, plant = _resting(station), station.plant
-    context = plant.GetMyMutableContextFromRoot(station.create_context())
-    resting.update(context)
+    root = station.create_context()
+    context = plant.GetMyMutableContextFromRoot(root)
+    resting.update(root)
     everything = {item.id for item in station.stock}
     assert resting.asleep(context) == everything     # the arms and the hands are far away
     target = "part_red_square_1"
     centre = _centre(station, context, target)
     home = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName("right_hand")).translation().copy()
     _put_palm(station, context, "right", centre + [0.0, 0.0, 0.10])   # a palm 10 cm above it
-    resting.update(context)
+    resting.update(root)
     awake = everything - resting.asleep(context)
     assert target in awake
     # only the objects near the palm woke
     assert all(np.linalg.norm(_centre(station, context, o) - centre) < 0.1 + WAKE_GAP + 0.1
                for o in awake), awake
     _put_palm(station, context, "right", home)
-    resting.update(context)
+    resting.update(root)
     assert resting.asleep(context) == everything
 
 
 def test_a_held_or_moving_object_stays_awake(station):
     resting, plant = _resting(station), station.plant
-    context = plant.GetMyMutableContextFromRoot(station.create_context())
-    resting.update(context, held={"fastener_hex_2"})
+    root = station.create_context()
+    context = plant.GetMyMutableContextFromRoot(root)
+    resting.update(root, held={"fastener_hex_2"})
     assert "fastener_hex_2" not in resting.asleep(context)
     body = station.object_bodies["part_blue_hex_1"]
-    resting.update(context)
+    resting.update(root)
     assert "part_blue_hex_1" in resting.asleep(context)
     plant.GetJointByName(body.name(), body.model_instance()).Unlock(context)
     plant.SetFreeBodySpatialVelocity(context, body, SpatialVelocity(np.zeros(3), [0.0, 0.05, 0.0]))
-    resting.update(context)
+    resting.update(root)
     assert "part_blue_hex_1" not in resting.asleep(context)
 
 
-def test_a_sleeping_object_is_held_where_it_lay_and_falls_once_woken(station):
+def test_a_sleeping_object_is_held_where_it_lay_and_falls_back_on_the_desk_once_woken(station):
     # Lifted 2 cm off its slot and at rest, with nothing near: it sleeps in the air (the
     # lock holds it), and the physics moves it again as soon as it wakes.
     resting, plant = _resting(station), station.plant
     simulator = Simulator(station.diagram, station.create_context())
-    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    root = simulator.get_mutable_context()
+    context = plant.GetMyMutableContextFromRoot(root)
     body = station.object_bodies["part_yellow_hex_1"]
-    lifted = RigidTransform(plant.EvalBodyPoseInWorld(context, body).translation() + [0, 0, 0.02])
+    on_slot = plant.EvalBodyPoseInWorld(context, body).translation().copy()
+    lifted = RigidTransform(on_slot + [0, 0, 0.02])
     plant.SetFreeBodyPose(context, body, lifted)
-    resting.update(context)
+    resting.update(root)
     assert "part_yellow_hex_1" in resting.asleep(context)
     simulator.AdvanceTo(0.3)
     assert np.allclose(plant.EvalBodyPoseInWorld(context, body).translation(), lifted.translation())
-    resting.update(context, held={"part_yellow_hex_1"})     # woken
-    simulator.AdvanceTo(0.6)
-    assert plant.EvalBodyPoseInWorld(context, body).translation()[2] < lifted.translation()[2] - 0.015
+    resting.update(root, held={"part_yellow_hex_1"})     # woken
+    simulator.AdvanceTo(1.0)
+    # on the desk again, not through it (its contact with the desk is back)
+    assert plant.EvalBodyPoseInWorld(context, body).translation() == pytest.approx(on_slot, abs=0.002)

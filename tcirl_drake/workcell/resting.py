@@ -1,21 +1,23 @@
 """Objects at rest with nothing near them sleep: their free joint is locked.
 
 Most of a plant step went to the contact problem of the objects resting on the desk
-(paper_4x3: 36 objects, each on four feet), most of which nothing touches for most of a
-run. As rigid-body engines put resting bodies to sleep, an object here sleeps
-(``Joint.Lock``: SAP leaves a locked body's velocities, and so its contacts with the desk,
-out of the problem) while it is at rest and no arm link, palm or moving object comes
-within WAKE_GAP of it. It wakes (unlocked, at rest where it lay) as soon as one does,
-before anything can reach it: the loop checks every CHECK_PERIOD, in which nothing in
-the workcell moves WAKE_GAP (an arm's TCP goes at most 1.5 m/s, a hand's slides at most
-1.5 m/s each, so 2.6 m/s: 2.6 cm in 10 ms). An object a gripper or a hand holds never
-sleeps. Drake keeps a joint's lock in the plant context, so, like the welds, it is set
-from the loop between advances (``simulation.run``).
+(paper_4x3: 33 objects, each on four feet), which nothing touches for most of a run. As
+rigid-body engines put resting bodies to sleep, an object here sleeps while it is at
+rest and no arm link, palm or moving object comes within WAKE_GAP of it: its free joint
+is locked (``Joint.Lock``; SAP leaves a locked body's velocities out of the problem) and
+its shapes' contact with the desk is filtered out of SceneGraph's query (which still found
+the pairs and had the plant assemble them). It wakes, at rest where it lay, as soon as
+something comes that near, before it can reach it: the loop checks every CHECK_PERIOD,
+and the fastest bodies of a paper_4x3 collaboration, the palms, go 1.4 m/s: 1.4 cm in
+10 ms. An object a gripper or a hand holds never sleeps. Drake keeps a joint's lock in
+the plant context and the collision filters in SceneGraph's, so, like the welds, they
+are set from the loop between advances (``simulation.run``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.multibody.tree import BodyIndex
 
 from tcirl_drake.systems.scene import SceneIndex, bounding_sphere
@@ -37,7 +39,13 @@ class RestingObjects:
                         for b in movers if bounding_sphere(plant, inspector, b) is not None]
         self._ids = list(scene.object_bodies)
         bodies = [plant.get_body(BodyIndex(scene.object_bodies[o])) for o in self._ids]
-        self._objects = [(int(b.index()), *bounding_sphere(plant, inspector, b)[:2]) for b in bodies]
+        spheres = [bounding_sphere(plant, inspector, b) for b in bodies]
+        self._objects = [(int(b.index()), centre, radius) for b, (centre, radius, _) in zip(bodies, spheres)]
+        # each object's shapes against the desk's, filtered out of the contact query while
+        # it sleeps: their contact pairs were still assembled for the locked body
+        self._scene_graph = scene_graph
+        desk = GeometrySet(list(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("desk"))))
+        self._on_desk = [(GeometrySet(list(shapes)), desk) for _, _, shapes in spheres]
         self._joints = [next(plant.get_joint(j) for j in plant.GetJointIndices(b.model_instance())
                              if plant.get_joint(j).child_body().index() == b.index()) for b in bodies]
         self._object_radius = np.array([r for _, _, r in self._objects])
@@ -50,9 +58,10 @@ class RestingObjects:
         """The objects whose joints are locked."""
         return frozenset(o for o, joint in zip(self._ids, self._joints) if joint.is_locked(plant_context))
 
-    def update(self, plant_context, held: frozenset[str] | set[str] = frozenset()) -> None:
+    def update(self, root_context, held: frozenset[str] | set[str] = frozenset()) -> None:
         """Put to sleep each object at rest with nothing within WAKE_GAP, wake every other
-        (``held``: the objects a gripper or a hand holds)."""
+        (``held``: the objects a gripper or a hand holds), in the diagram's ``root_context``."""
+        plant_context = self._plant.GetMyMutableContextFromRoot(root_context)
         poses = self._plant.get_body_poses_output_port().Eval(plant_context)
         velocities = self._plant.get_body_spatial_velocities_output_port().Eval(plant_context)
         frames = np.array([poses[b].GetAsMatrix34() for b in self._bodies])     # [k, 3, 4]
@@ -69,11 +78,17 @@ class RestingObjects:
             gaps[k, np.arange(len(k))] = np.inf       # not itself
             near |= (gaps < WAKE_GAP).any(axis=1)
         awake = moving | near | np.array([o in held for o in self._ids])
-        for joint, wake in zip(self._joints, awake):
-            if wake and joint.is_locked(plant_context):
-                joint.Unlock(plant_context)
-            elif not wake and not joint.is_locked(plant_context):
-                joint.Lock(plant_context)
+        filters = None
+        for joint, wake, (shapes, desk) in zip(self._joints, awake, self._on_desk):
+            if wake == joint.is_locked(plant_context):
+                filters = filters or self._scene_graph.collision_filter_manager(
+                    self._scene_graph.GetMyMutableContextFromRoot(root_context))
+                if wake:
+                    joint.Unlock(plant_context)
+                    filters.Apply(CollisionFilterDeclaration().AllowBetween(shapes, desk))
+                else:
+                    joint.Lock(plant_context)
+                    filters.Apply(CollisionFilterDeclaration().ExcludeBetween(shapes, desk))
 
 
 def _gaps(centres, radii, others, other_radii) -> np.ndarray:

@@ -239,11 +239,10 @@ def _advance(workcell: Workcell, until: float) -> None:
     if workcell.resting is None:
         simulator.AdvanceTo(until)
         return
-    plant_context = workcell.station.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     held = {o for _, o in workcell.held}
     t = simulator.get_context().get_time()
     while t < until - 1e-9:
-        workcell.resting.update(plant_context, held)
+        workcell.resting.update(simulator.get_mutable_context(), held)
         t = min(t + CHECK_PERIOD, until)
         simulator.AdvanceTo(t)
 
