@@ -2,9 +2,9 @@
 
 One ``RobotDiagram`` (``RobotDiagramBuilder``) built from the station's own model
 directives, each object loaded without the feet it stands on in the physics
-(``planning_model_url``), and one ``SceneGraphCollisionChecker`` on it. Every collision question of the
-planning goes to that checker: whether an IK solution is clear, whether a joint-space move
-is, and, for a move that is not, how close it comes and to what. The person's palms are in
+(``planning_model_url``), and one ``SceneGraphCollisionChecker`` on it. Every collision
+question of the planning goes to that checker: whether an IK solution is clear, whether a
+joint-space move is, and, for a move that is not, how close it comes and to what. The person's palms are in
 the model but out of the checker's questions (filtered, and far below the desk in its q):
 plans are made for where the hands will not be; only ``robot_to``, the protective stop's
 question, measures the arms against the palms where they were last seen.

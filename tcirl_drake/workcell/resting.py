@@ -35,8 +35,8 @@ class RestingObjects:
         movers = [plant.get_body(b) for b in plant.GetBodyIndices(yumi)
                   if plant.get_body(b).name().startswith(("yumi_link_", "gripper_"))]
         movers += [plant.get_body(BodyIndex(b)) for b in scene.hand_bodies.values()]
-        self._movers = [(int(b.index()), *bounding_sphere(plant, inspector, b)[:2])
-                        for b in movers if bounding_sphere(plant, inspector, b) is not None]
+        self._movers = [(int(b.index()), sphere[0], sphere[1]) for b in movers
+                        if (sphere := bounding_sphere(plant, inspector, b)) is not None]
         self._ids = list(scene.object_bodies)
         bodies = [plant.get_body(BodyIndex(scene.object_bodies[o])) for o in self._ids]
         spheres = [bounding_sphere(plant, inspector, b) for b in bodies]
