@@ -20,6 +20,7 @@ import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.multibody.tree import BodyIndex
 
+from tcirl_drake.systems.planning_model import arm_of
 from tcirl_drake.systems.scene import SceneIndex, bounding_sphere
 
 WAKE_GAP = 0.05        # m between the bounding spheres of an object and anything moving
@@ -30,29 +31,26 @@ REST_SPEED = 0.005     # m/s: an object slower than this (any point of it) is at
 class RestingObjects:
     def __init__(self, plant, scene_graph, scene: SceneIndex):
         inspector = scene_graph.model_inspector()
-        self._plant = plant
-        yumi = plant.GetModelInstanceByName("yumi")
-        movers = [plant.get_body(b) for b in plant.GetBodyIndices(yumi)
-                  if plant.get_body(b).name().startswith(("yumi_link_", "gripper_"))]
-        movers += [plant.get_body(BodyIndex(b)) for b in scene.hand_bodies.values()]
-        self._movers = [(int(b.index()), sphere[0], sphere[1]) for b in movers
-                        if (sphere := bounding_sphere(plant, inspector, b)) is not None]
+        self._plant, self._scene_graph = plant, scene_graph
         self._ids = list(scene.object_bodies)
-        bodies = [plant.get_body(BodyIndex(scene.object_bodies[o])) for o in self._ids]
-        spheres = [bounding_sphere(plant, inspector, b) for b in bodies]
-        self._objects = [(int(b.index()), centre, radius) for b, (centre, radius, _) in zip(bodies, spheres)]
-        # each object's shapes against the desk's, filtered out of the contact query while
-        # it sleeps: their contact pairs were still assembled for the locked body
-        self._scene_graph = scene_graph
-        desk = GeometrySet(list(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("desk"))))
-        self._on_desk = [(GeometrySet(list(shapes)), desk) for _, _, shapes in spheres]
+        objects = [plant.get_body(BodyIndex(scene.object_bodies[o])) for o in self._ids]
+        yumi = plant.GetModelInstanceByName("yumi")
+        movers = [plant.get_body(b) for b in plant.GetBodyIndices(yumi) if arm_of(plant.get_body(b).name())]
+        movers += [plant.get_body(BodyIndex(b)) for b in scene.hand_bodies.values()]
+        movers = [(b, sphere) for b in movers if (sphere := bounding_sphere(plant, inspector, b))]
+        spheres = [bounding_sphere(plant, inspector, b) for b in objects] + [s for _, s in movers]
+        # the objects' bodies, then the movers': each bounding sphere's centre in its body's
+        # frame, and its radius
+        self._bodies = [int(b.index()) for b in objects] + [int(b.index()) for b, _ in movers]
+        self._local = np.array([centre for centre, _, _ in spheres])
+        radius = np.array([r for _, r, _ in spheres])
+        self._object_radius, self._mover_radius = radius[: len(objects)], radius[len(objects):]
+        # each object's shapes, filtered out of the contact query with the desk's while it
+        # sleeps: their contact pairs were still assembled for the locked body
+        self._desk = GeometrySet(list(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("desk"))))
+        self._shapes = [GeometrySet(list(shapes)) for _, _, shapes in spheres[: len(objects)]]
         self._joints = [next(plant.get_joint(j) for j in plant.GetJointIndices(b.model_instance())
-                             if plant.get_joint(j).child_body().index() == b.index()) for b in bodies]
-        self._object_radius = np.array([r for _, _, r in self._objects])
-        self._mover_radius = np.array([r for _, _, r in self._movers])
-        # the objects' bodies, then the movers': each bounding centre in its body's frame
-        self._bodies = [b for b, _, _ in self._objects + self._movers]
-        self._local = np.array([c for _, c, _ in self._objects + self._movers])
+                             if plant.get_joint(j).child_body().index() == b.index()) for b in objects]
 
     def asleep(self, plant_context) -> frozenset[str]:
         """The objects whose joints are locked."""
@@ -79,16 +77,16 @@ class RestingObjects:
             near |= (gaps < WAKE_GAP).any(axis=1)
         awake = moving | near | np.array([o in held for o in self._ids])
         filters = None
-        for joint, wake, (shapes, desk) in zip(self._joints, awake, self._on_desk):
+        for joint, wake, shapes in zip(self._joints, awake, self._shapes):
             if wake == joint.is_locked(plant_context):
                 filters = filters or self._scene_graph.collision_filter_manager(
                     self._scene_graph.GetMyMutableContextFromRoot(root_context))
                 if wake:
                     joint.Unlock(plant_context)
-                    filters.Apply(CollisionFilterDeclaration().AllowBetween(shapes, desk))
+                    filters.Apply(CollisionFilterDeclaration().AllowBetween(shapes, self._desk))
                 else:
                     joint.Lock(plant_context)
-                    filters.Apply(CollisionFilterDeclaration().ExcludeBetween(shapes, desk))
+                    filters.Apply(CollisionFilterDeclaration().ExcludeBetween(shapes, self._desk))
 
 
 def _gaps(centres, radii, others, other_radii) -> np.ndarray:
