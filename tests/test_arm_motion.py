@@ -269,15 +269,16 @@ def _from_the_ready_poses(station):
     return controller, {i.id: i for i in station.stock}, q
 
 
-@pytest.mark.parametrize("part_id, tool_id, how", [
-    ("part_blue_square_2", "fastener_hex_3", "one arm after the other"),
-    ("part_yellow_hex_1", "fastener_hex_2", "both arms at once")])
+@pytest.mark.parametrize("part_id, tool_id, arms, how", [
+    ("part_blue_square_2", "fastener_hex_3", ("right", "right"), "one arm after the other"),
+    ("part_yellow_hex_1", "fastener_hex_2", ("left", "right"), "both arms at once")])
 def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
-        station, part_id, tool_id, how):
-    """Each object goes by the arm on its receiving hand's side, and beyond the staging
-    poses (the person's side of the desk) a gripper moves only along the line into its
-    handover pose and back: the arm handing over on the far side swung its gripper 10 cm
-    into the person's side, through a waiting hand (paper_4x3, before)."""
+        station, part_id, tool_id, arms, how):
+    """Each object goes by the arm on its receiving hand's side when it lies on that arm's
+    half of the stack, else by the other arm to the middle; beyond the staging poses (the
+    person's side of the desk) a gripper moves only along the line into its handover pose
+    and back: the arm handing over on the far side swung its gripper 10 cm into the
+    person's side, through a waiting hand (paper_4x3, before)."""
     from tcirl_drake.learning.assistance import Assistance, Delivery
     from tcirl_drake.systems.delivery_planner import STAGE_X
     controller, stock, q = _from_the_ready_poses(station)
@@ -287,10 +288,10 @@ def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
                   for o, hand in ((part_id, "right"), (tool_id, "left")))
     planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
     assert planned.notes.failures == ()
-    assert {(o, a) for _, o, a, _ in planned.notes.plans} == {(part_id, "left"), (tool_id, "right")}
+    assert {(o, a) for _, o, a, _ in planned.notes.plans} == {(part_id, arms[0]), (tool_id, arms[1])}
     assert planned.how.split(" (")[0] == how
     for arm, lane in zip(("left", "right"), planned.lanes):
-        hy = handover_point("right" if arm == "left" else "left")[1]
+        lines = [p.tcp_pose(step.q, arm).translation()[1] for step in lane if step.kind == "offer"]
         at = q.copy()
         for step in lane:
             if step.kind != "move":
@@ -300,43 +301,99 @@ def test_an_arm_enters_the_persons_side_only_straight_towards_its_handover_pose(
                 np.where(own, v, at) for v in step.via), smooth=step.line)
             _, points = _tcp_path(controller, motion, arm, samples=60)
             beyond = points[:, 0] > STAGE_X + 0.015
-            assert np.all(np.abs(points[beyond, 1] - hy) < 0.02), (arm, step)
+            assert np.all(np.min(np.abs(points[beyond, 1][:, None] - lines), axis=1) < 0.02), \
+                (arm, step)
             at = np.where(own, step.q, at)
 
 
 def test_the_second_arm_sets_off_once_the_first_has_left_the_stack(station):
-    """paper_4x3's red part (on the right arm's half) goes to the person's right hand by
-    the left arm, with the right arm tucked away; its fastener, on the right arm's own
-    half, goes by the right arm, which sets off as soon as the left arm has carried the
-    part out of the stack, not once it is home (the person waited for the fastener). And
-    the left arm sets off while the right arm tucks, not once it has."""
+    """paper_4x3's blue hex part (on the right arm's half) and a crisscross fastener (on
+    the left arm's half) cannot go both at once: the right arm, bringing the part to the
+    middle, would come into the left arm waiting over the fastener. So each goes by the
+    arm of its half, one after the other, and the left arm sets off as soon as the right
+    arm has carried the part out of the stack, not once it is home (the person waited for
+    the fastener)."""
     from tcirl_drake.learning.assistance import Assistance, Delivery
     controller, stock, q = _from_the_ready_poses(station)
     deliveries = controller.delivery_planner
     part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
-                  for o, hand in (("part_red_hex_1", "right"), ("fastener_hex_2", "left")))
+                  for o, hand in (("part_blue_hex_2", "right"), ("fastener_crisscross_1", "left")))
     planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
-    assert {(o, a) for _, o, a, _ in planned.notes.plans} == {("part_red_hex_1", "left"),
-                                                              ("fastener_hex_2", "right")}
-    assert planned.how == "one arm after the other (both lie on the right arm's half of the stack)"
+    assert {(o, a) for _, o, a, _ in planned.notes.plans} == {("part_blue_hex_2", "right"),
+                                                              ("fastener_crisscross_1", "left")}
+    assert planned.how.startswith("one arm after the other (going through the middle was refused")
+    left, right = planned.lanes
+    fetching = next(i for i, step in enumerate(left) if step.starts == "fastener_crisscross_1")
+    wait = [step for step in left[:fetching] if step.kind == "after"]
+    offer = next(i for i, step in enumerate(right) if step.kind == "offer")
+    assert len(wait) == 1 and wait[0].until <= offer    # not once the right arm is home
     s = ControllerState(lanes=tuple(Lane(lane) for lane in planned.lanes), q=q)
-    set_off, left_home, left_set_off, tucked = None, None, None, None
-    fetching = next(i for i, step in enumerate(planned.lanes[1]) if step.starts == "fastener_hex_2")
-    assert planned.lanes[1][0].kind == "move" and fetching > 1      # the tuck, first
+    set_off, right_home = None, None
     for t, s in _lanes_played(controller, s):
-        if left_set_off is None and s.lanes[0].motion is not None:
-            left_set_off = t
-        if tucked is None and s.lanes[1].index >= 1:
-            tucked = t
-        if set_off is None and s.lanes[1].index >= fetching and s.lanes[1].motion is not None:
+        if set_off is None and s.lanes[0].index >= fetching and s.lanes[0].motion is not None:
             set_off = t
-        if left_home is None and s.lanes[0].done:
-            left_home = t
+        if right_home is None and s.lanes[1].done:
+            right_home = t
         if all(lane.done for lane in s.lanes):
             break
     assert all(lane.done for lane in s.lanes), s.lanes
-    assert set_off is not None and left_home is not None and set_off < left_home - 1.0
-    assert left_set_off < tucked
+    assert set_off is not None and right_home is not None and set_off < right_home
+
+
+def test_an_arm_brings_both_objects_on_its_half_and_the_other_stays_free(station):
+    """paper_4x3's red hex part and its fastener both lie on the right arm's half: the
+    right arm brings both, the part to the middle (the person's right hand is on the left
+    arm's side) and then the fastener in front of the person's left hand, and the left arm,
+    which may still be holding out the step before's fastener, has nothing to do. (The left
+    arm fetching the part from under the right arm waited for it to be done and home: the
+    person waited for the part.)"""
+    from tcirl_drake.learning.assistance import Assistance, Delivery
+    from tcirl_drake.systems.delivery_planner import FAR_SIDE
+    controller, stock, q = _from_the_ready_poses(station)
+    deliveries, p = controller.delivery_planner, controller.planner
+    part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
+                  for o, hand in (("part_red_hex_1", "right"), ("fastener_hex_2", "left")))
+    planned = deliveries.plan_assistance(Assistance(0, part, tool), q, 0.0)
+    assert planned.how == "one arm after the other (both lie on the right arm's half of the stack)"
+    assert [(o, a) for _, o, a, _ in planned.notes.plans] == [("part_red_hex_1", "right"),
+                                                              ("fastener_hex_2", "right")]
+    assert not any(step.kind == "move" for step in planned.lanes[0])
+    offers = {step.object_id: p.tcp_pose(step.q, "right").translation()
+              for step in planned.lanes[1] if step.kind == "offer"}
+    assert offers["part_red_hex_1"] == pytest.approx(FAR_SIDE, abs=0.005)
+    assert offers["fastener_hex_2"] == pytest.approx(handover_point("left"), abs=0.005)
+
+
+def test_the_next_part_waits_short_of_its_handover_pose_until_the_last_fastener_is_on(station):
+    """The step after is planned once the person has set its part down, while its fastener
+    is still held out or in the person's hand: the arm bringing the next part stops at its
+    staging pose until the person has let go of that fastener, and then goes in. Held
+    out, it stood where the hand carrying the fastener to the cell behind the handover
+    pose passed (a Table III run: the forearm 5 mm into the fastener)."""
+    from dataclasses import replace
+    from tcirl_drake.learning.assistance import Assistance, Delivery
+    controller, stock, q = _from_the_ready_poses(station)
+    part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
+                  for o, hand in (("part_yellow_hex_1", "right"), ("fastener_hex_2", "left")))
+    planned = controller.delivery_planner.plan_assistance(Assistance(0, part, tool), q, 0.0)
+    lane = planned.lanes[0]                 # the left arm brings the part
+    into = next(i for i, step in enumerate(lane) if step.kind == "offer") - 1
+    assert lane[into].kind == "move"
+    at = q.copy()
+    at[controller.planner.arm_indices("left")] = next(
+        step.q for step in reversed(lane[:into]) if step.kind == "move")[
+        controller.planner.arm_indices("left")]
+    s = ControllerState(lanes=(Lane(lane, index=into), Lane()), q=at, held=("part_yellow_hex_1", None),
+                        part="part_yellow_hex_1", tool="fastener_hex_2")
+    context = controller.CreateDefaultContext()
+    for holds, other_arm_holds, goes in (((None, "fastener_square_1"), None, False),
+                                         ((None, None), "fastener_square_1", False),
+                                         (("fastener_hex_2", None), None, True),
+                                         ((None, None), None, True)):
+        controller.GetInputPort("human_holds").FixValue(context, holds)
+        state = replace(s, held=("part_yellow_hex_1", other_arm_holds))
+        after = controller._advance(state, 1.0, context)
+        assert (after.lanes[0].motion is not None) == goes, (holds, other_arm_holds)
 
 
 def test_an_object_its_hands_arm_cannot_reach_is_held_out_in_the_middle_by_the_other(station):
@@ -429,9 +486,10 @@ def test_a_step_notes_how_it_goes_and_what_holds_back_the_arm_that_brings_the_pa
     part_blue_hex_2 for the right hand, fastener_hex_5 for the left. Through the middle,
     the right arm would bring the part past the left arm waiting over fastener_hex_5's
     slot, in the middle of the stack, which the plan refuses; so the objects go one after
-    the other, the part by the left arm, from the right arm's half. The step's note says
-    so, and what holds that arm back: the fastener it still has to hand over, or the right
-    arm's handover it waits for before it crosses over (the run report prints it)."""
+    the other, both by the right arm, on whose half they lie (fastener_hex_5 on the middle
+    line). The step's note says so, and what holds that arm back: the fastener it still
+    has to hand over; the left arm still handing over holds nothing back (the run report
+    prints the note)."""
     from tcirl_drake.learning.assistance import Assistance
     from tcirl_drake.systems.dual_arm_controller import Offer
     controller, _, context, stock = _controller_alone(station)
@@ -448,13 +506,14 @@ def test_a_step_notes_how_it_goes_and_what_holds_back_the_arm_that_brings_the_pa
                                        delivery("fastener_hex_5", "left")), 3.0, context)
     ((t, location, how),) = s.notes.steps
     assert (t, location) == (3.0, 10)
-    assert ("part_blue_hex_2", "left") in {(o, a) for _, o, a, _ in s.notes.plans}
+    assert ("part_blue_hex_2", "right") in {(o, a) for _, o, a, _ in s.notes.plans}
     assert how.startswith("one arm after the other (going through the middle was refused: "
                           "the right arm ")
-    assert how.endswith("; the left arm, which brings the part, still had fastener_square_1 "
-                        "to hand over" if handing_over == "left" else
-                        "; the left arm fetches the part from the right arm's half, once that "
-                        "arm is done handing over")
+    if handing_over == "right":
+        assert how.endswith("; the right arm, which brings the part, still had "
+                            "fastener_square_1 to hand over")
+    else:
+        assert how.endswith(")") and "brings the part" not in how and "once that" not in how
 
 
 def _grasped_above_its_slot(controller, stock, object_id, q, arm):
@@ -526,7 +585,7 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
     command.FixValue(context, PolicyCommand((), 11, Assistance(
         11, delivery(first_ids[1], "right"), delivery(first_ids[0], "left")), ahead=Assistance(
         10, delivery(ahead_ids[1], "right"), delivery(ahead_ids[0], "left"))))
-    refuted_at, taken, picked, released, previous, t = None, set(), set(), {}, (None, None), 0.0
+    refuted_at, taken, picked, released, previous, t = None, {}, set(), {}, (None, None), 0.0
     while t < 60.0:
         t = round(t + 0.02, 6)
         simulator.AdvanceTo(t)
@@ -535,10 +594,11 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
         if refuted_at is None and offered & set(ahead_ids):
             refuted_at = t                      # the person places at 8, not at 11
             command.FixValue(context, PolicyCommand((8,), None))
-        # the person takes each object of the first step as soon as it is held out
-        taken |= offered & set(first_ids)
+        # the person takes each object of the first step as soon as it is held out, and
+        # has put it down 1.5 s later (the next step's part is held out only then)
+        taken.update({o: t for o in offered & set(first_ids) if o not in taken})
         _person_holds(station, controller, context,
-                      tuple(o if o in taken else None for o in first_ids))
+                      tuple(o if o in taken and t < taken[o] + 1.5 else None for o in first_ids))
         picked |= {o for o in s.held if o is not None}
         for k, arm in enumerate(("left", "right")):
             if refuted_at is not None and previous[k] in ahead_ids and s.held[k] is None:
@@ -546,7 +606,7 @@ def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(
         previous = s.held
         if released and all(lane.done for lane in s.lanes):
             break
-    assert taken == set(first_ids) and refuted_at is not None
+    assert set(taken) == set(first_ids) and refuted_at is not None
     assert [(location, held) for _, location, held in s.aheads] == [(10, False)]
     assert s.held == (None, None) and controller.GetOutputPort("grasp").Eval(context) == (None, None)
     # what had been picked ahead went back: let go of right above its slot, at grasp height
@@ -672,17 +732,19 @@ def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(
 
 def test_the_next_step_sets_off_once_its_placement_is_seen_while_the_fastener_is_held_out(
         station):
-    """The controller alone: the step for cell 11, the part first. The person takes the part
-    and sets it down on cell 11 while the fastener is still on its way; the policy then asks
-    for cell 10. The right arm, its part handed over, sets off for cell 10's part while the
-    left arm still holds cell 11's fastener out (before, the next step waited until the
-    person had taken it); once the person takes it, both of cell 10's objects are held out."""
+    """The controller alone: the step for cell 11, the part first (both by the right arm,
+    the left arm being unable to take the fastener without a swing into the person's
+    side). The person takes the part and sets it down on cell 11 while the fastener is
+    still on its way; the policy then asks for cell 10, its part on the left arm's half.
+    The left arm sets off for it while the right arm still holds cell 11's fastener out
+    (before, the next step waited until the person had taken it); once the person has
+    taken that fastener and put it on, both of cell 10's objects are held out."""
     from tcirl_drake.learning.assistance import Assistance
     from tcirl_drake.systems.policy import PolicyCommand
     controller, simulator, context, command, delivery = _the_step_for_cell_11(station)
     part, tool = "part_red_square_1", "fastener_square_1"
-    next_part, next_tool = "part_red_square_2", "fastener_square_2"
-    taken, placed_at, set_off_with_tool_out, t = set(), None, False, 0.0
+    next_part, next_tool = "part_yellow_square_1", "fastener_square_5"
+    taken, placed_at, set_off_with_tool_out, tool_taken_at, t = set(), None, False, None, 0.0
     while t < 60.0:
         t = round(t + 0.02, 6)
         simulator.AdvanceTo(t)
@@ -693,16 +755,19 @@ def test_the_next_step_sets_off_once_its_placement_is_seen_while_the_fastener_is
             placed_at = t                          # the part lies on cell 11 now
             command.FixValue(context, PolicyCommand((11,), 10, Assistance(
                 10, delivery(next_part, "right"), delivery(next_tool, "left"))))
-        set_off_with_tool_out |= s.held[0] == tool and next_part in (s.targets[1], s.held[1])
+        set_off_with_tool_out |= s.held[1] == tool and next_part in (s.targets[0], s.held[0])
         if set_off_with_tool_out or (placed_at is not None and t > placed_at + 20.0):
             taken |= offered & {tool}             # only now the person takes the fastener
+        if tool in taken and tool_taken_at is None:
+            tool_taken_at = t                     # and puts it on 1.5 s later
         _person_holds(station, controller, context, (
-            next_tool if next_tool in taken else tool if tool in taken else None,
+            next_tool if next_tool in taken else
+            tool if tool in taken and t < tool_taken_at + 1.5 else None,
             next_part if next_part in taken else
             part if part in taken and placed_at is None else None))
         if {next_part, next_tool} <= taken:
             break
-    assert placed_at is not None and set_off_with_tool_out
+    assert placed_at is not None and set_off_with_tool_out, (s.notes.steps, s.notes.plans)
     assert {tool, next_part, next_tool} <= taken and not s.returning and not s.notes.failures
 
 

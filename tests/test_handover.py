@@ -58,19 +58,21 @@ def test_one_handover_ends_with_the_part_in_its_cell(scenario):
     assert timing["simulated_s"] < 60.0, "the handover did not finish"
     # Each arm is after its object before it grasps it, and after nothing once it has let go
     # (what the safety monitor lets that gripper touch).
-    # (each by the arm on its receiving hand's side, not the policy's nearer arm)
+    # (both lie on the right arm's half: the right arm brings both, the part first, not
+    # the policy's nearer arm, and the left arm stays out of the stack)
     assert [(o, a) for _, o, a, _ in workcell.arm_notes().plans] == [
-        ("part_blue_hex_1", "left"), ("fastener_hex_3", "right")]
-    for k, object_id in enumerate(("part_blue_hex_1", "fastener_hex_3")):
-        seen = []
-        for handling, grasp in ports:
-            if (handling[k], grasp[k]) != (seen[-1] if seen else (None, None)):
-                seen.append((handling[k], grasp[k]))
-        assert seen == [(object_id, None), (object_id, object_id), (None, None)]
+        ("part_blue_hex_1", "right"), ("fastener_hex_3", "right")]
+    k, seen = 1, []
+    for handling, grasp in ports:
+        if (handling[k], grasp[k]) != (seen[-1] if seen else (None, None)):
+            seen.append((handling[k], grasp[k]))
+    assert seen == [("part_blue_hex_1", None), ("part_blue_hex_1", "part_blue_hex_1"), (None, None),
+                    ("fastener_hex_3", None), ("fastener_hex_3", "fastener_hex_3"), (None, None)]
+    assert all(handling[0] is None and grasp[0] is None for handling, grasp in ports)
     assert ports[-1] == ((None, None), (None, None))
     # Both slept on the stack until an arm came for them, and had woken before its gripper
     # closed on them; most of the stack slept through the run.
-    for k, object_id in enumerate(("part_blue_hex_1", "fastener_hex_3")):
+    for object_id in ("part_blue_hex_1", "fastener_hex_3"):
         assert object_id in chunks[0][0]
         grasped = next(i for i, (_, grasp) in enumerate(chunks) if grasp[k] == object_id)
         assert object_id not in chunks[grasped - 1][0]

@@ -133,10 +133,10 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
                                                                         planner, at_ready):
     from tcirl_drake.systems.delivery_planner import TRANSIT_HEIGHT
     from tcirl_drake.systems.dual_arm_controller import ControllerState
-    deliveries = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=clearance)
+    deliveries = DeliveryPlanner(planner, {"fastener_crisscross_3": GRASP_TCP_HEIGHT}, clearance=clearance)
     controller = DualArmController(station.plant, deliveries)
-    kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
-    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "right", _slot(station, "fastener_hex_2"))
+    kind = next(i.kind for i in station.stock if i.id == "fastener_crisscross_3")
+    fastener = Delivery("fastener_crisscross_3", kind, "left", 0.0, "right", _slot(station, "fastener_crisscross_3"))
     steps, right = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0).lanes
     k = [s.kind for s in steps].index("grasp") - 1            # the last move down
     before = steps[k - 1].q
@@ -159,7 +159,7 @@ def test_an_aborted_descent_rises_from_where_the_arm_is_and_keeps_clear(station,
         q = _fingers_as_commanded(deliveries, q, step)
         for p in (*step.via, step.q):
             assert clearance.along(q, p, step.arm, None, frozenset(),
-                                   {"fastener_hex_2": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
+                                   {"fastener_crisscross_3": MIN_CLEARANCE}).distance >= MIN_CLEARANCE
             q = p
     assert aborted.returning and aborted.lanes[0].index == 0
 
@@ -171,19 +171,19 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
     poses = list(station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context())))
     # a neighbour knocked onto the target: every way down to it goes through the neighbour
-    x, y, _ = _slot(station, "fastener_hex_2")
-    neighbour = scene.object_bodies["fastener_hex_3"]
+    x, y, _ = _slot(station, "fastener_crisscross_3")
+    neighbour = scene.object_bodies["fastener_crisscross_2"]
     seen = poses[neighbour]
     poses[neighbour] = RigidTransform([x, y, 0.07])
     checker.observe(poses)
-    deliveries = DeliveryPlanner(planner, {"fastener_hex_2": GRASP_TCP_HEIGHT}, clearance=checker)
-    kind = next(i.kind for i in station.stock if i.id == "fastener_hex_2")
-    fastener = Delivery("fastener_hex_2", kind, "left", 0.0, "right", (x, y, 0.0))
+    deliveries = DeliveryPlanner(planner, {"fastener_crisscross_3": GRASP_TCP_HEIGHT}, clearance=checker)
+    kind = next(i.kind for i in station.stock if i.id == "fastener_crisscross_3")
+    fastener = Delivery("fastener_crisscross_3", kind, "left", 0.0, "right", (x, y, 0.0))
     planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
     assert planned.steps == []
     object_id, arm, reason = planned.notes.failures[0]
-    assert (object_id, arm) == ("fastener_hex_2", "left")
-    assert "the left arm cannot reach" in reason and "fastener_hex_3" in reason
+    assert (object_id, arm) == ("fastener_crisscross_3", "left")
+    assert "the left arm cannot reach" in reason and "fastener_crisscross_2" in reason
     assert "the right arm" in reason
     assert planned.notes.plans == () and planned.notes.tight == ()
     # put back where it was, the same delivery is planned and keeps clear
@@ -191,7 +191,7 @@ def test_a_delivery_no_arm_can_make_without_pushing_into_an_object_is_skipped(st
     checker.observe(poses)
     planned = deliveries.plan_assistance(Assistance(0, fastener, fastener), at_ready, 0.0)
     assert planned.steps
-    assert planned.notes.plans[0][1:3] == ("fastener_hex_2", "left")
+    assert planned.notes.plans[0][1:3] == ("fastener_crisscross_3", "left")
 
 
 class _LeftArmInTheWay(PlanningModel):

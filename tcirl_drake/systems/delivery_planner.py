@@ -81,6 +81,13 @@ def _on_its_side(delivery: Delivery) -> bool:
     return _on_the_half_of(delivery.arm, delivery.position)
 
 
+def _arm_of_its_half(delivery: Delivery) -> str:
+    """The arm on whose half of the stack the object lies; on the middle line, the arm
+    on its receiving hand's side."""
+    arm = hand_side_arm(delivery.hand)
+    return arm if _on_the_half_of(arm, delivery.position) else other_arm(arm)
+
+
 def _on_the_half_of(arm: str, position) -> bool:
     return np.sign(ready_point(arm)[1]) * position[1] >= -0.01
 
@@ -376,8 +383,13 @@ class DeliveryPlanner:
         from under the other; ``_on_its_side``). When instead each lies on the other arm's
         half, both arms at once all the same, each with the object on its half, to the
         middle one after the other (``_through_the_middle``). Otherwise the deliveries
-        follow each other, the part first, the second arm setting off as soon as the first
-        has left the stack when it can (``_second_sets_off_early``)."""
+        follow each other, the part first, each object by the arm of its half of the stack
+        (``_arm_of_its_half``; both on one half: that arm brings both, and the other is
+        free for the step before's fastener or the step after), the second arm setting off
+        as soon as the first has left the stack when it can (``_second_sets_off_early``).
+        The part's own arm fetching it from the other's half waited for that arm to be done
+        and home, while that arm fetched the fastener from its half: paper_4x3's assisted
+        steps took 9.6 s against 8.8 s now."""
         notes = _Notes()
         elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
         tool_elsewhere = elsewhere | {assistance.part.object_id}
@@ -415,6 +427,8 @@ class DeliveryPlanner:
             why = f"both lie on the {half} arm's half of the stack"
         else:
             why += f": {refused.failures[-1][2]}"
+        part_delivery, tool_delivery = (replace(d, arm=_arm_of_its_half(d))
+                                        for d in (part_delivery, tool_delivery))
         part = self._plan_delivery(part_delivery, q_start, elsewhere, t, notes)
         tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
                                    tool_elsewhere, t, notes)

@@ -32,6 +32,8 @@ its fastener), the arms put back what they hold and go home, then it plans afres
 The next step is planned once the person's placement for the step under way is seen and
 both of its objects are off the stack, queued behind what each lane still has to do: the
 arm that has handed its part over sets off while the other still holds the fastener out.
+It brings the next part as far as its staging pose and goes into the handover pose once
+the person has let go of that fastener (``_in_the_way_of_assembling``).
 
 Fetching ahead (``fetch_ahead``): once both objects of a step are off the stack, the arms
 fetch the command's ``ahead`` assistance (the step after, if the person places as
@@ -123,6 +125,7 @@ class ControllerState(Immutable):
     handled: tuple[int, ...] | None = None         # the placed-state last planned for
     location: int | None = None                    # the location that plan delivers to
     part: str | None = None                        # the part that plan delivers
+    tool: str | None = None                        # and its fastener
     lanes: tuple[Lane, Lane] = (Lane(), Lane())
     progress_t: float = 0.0
     rate: float = 1.0                              # motion seconds per second from progress_t
@@ -445,7 +448,8 @@ class DualArmController(LeafSystem):
         planned = self.delivery_planner.plan_assistance(assistance, start, t, self._observe(context))
         fastest = (t, assistance.location) + tuple(
             self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
-        s = replace(s, fastest=s.fastest + (fastest,), part=assistance.part.object_id)
+        s = replace(s, fastest=s.fastest + (fastest,), part=assistance.part.object_id,
+                    tool=assistance.tool.object_id)
         planned = planned._replace(notes=planned.notes + PlanNotes(
             steps=((t, assistance.location, self._how(s, planned, assistance.part.object_id)),)))
         return self._run(s, planned)
@@ -574,16 +578,19 @@ class DualArmController(LeafSystem):
 
     def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
         s = self._let_go(s, t, context)
+        holds = tuple(self._human.Eval(context)) if s.part is not None else ()
         while True:        # until neither lane can go on (an "after" may free the other)
             before = tuple(lane.index for lane in s.lanes) + \
                 tuple(lane.motion is not None for lane in s.lanes)
             for k in range(2):
-                s = self._advance_lane(s, k, t)
+                s = self._advance_lane(s, k, t, holds)
             if before == tuple(lane.index for lane in s.lanes) + \
                     tuple(lane.motion is not None for lane in s.lanes):
                 return s
 
-    def _advance_lane(self, s: ControllerState, k: int, t: float) -> ControllerState:
+    def _advance_lane(self, s: ControllerState, k: int, t: float, holds=()) -> ControllerState:
+        """Arm k's lane as far as it can go at t; ``holds``: what the tracker sees in the
+        person's hands."""
         arm = ARMS[k]
         while not s.lanes[k].done:
             lane = s.lanes[k]
@@ -599,6 +606,8 @@ class DualArmController(LeafSystem):
                     if lane.retry and (t < lane.retry[0] or (
                             other.motion is None and lane.retry[1] == situation)):
                         return s          # refused, and nothing has changed since
+                    if self._in_the_way_of_assembling(s, lane, holds):
+                        return s
                     motion = self._motion(s.q, k, step)
                     if not self._apart(s, k, motion, step):
                         s = self._set_lane(s, k, replace(
@@ -636,6 +645,20 @@ class DualArmController(LeafSystem):
                 lane = replace(lane, index=lane.index + 1)
             s = self._set_lane(s, k, lane)
         return s
+
+    @staticmethod
+    def _in_the_way_of_assembling(s: ControllerState, lane: Lane, holds) -> bool:
+        """The lane's next move takes the step's part into its handover pose while the
+        fastener of the step before (whose part was just placed, which this step was
+        planned on) is still to be put on: held out by the other arm or in the person's
+        hand. The arm waits where it is, at the staging pose, until the person has let go
+        of it: held out, it stood where the hand putting that fastener on passed, and the
+        person, having waited for it to go, went through it (a Table III run: the forearm
+        5 mm into the fastener on its way to the cell behind the handover pose)."""
+        following = lane.steps[lane.index + 1] if lane.index + 1 < len(lane.steps) else None
+        if following is None or following.kind != "offer" or following.object_id != s.part:
+            return False
+        return any(o is not None and o not in (s.part, s.tool) for o in holds + s.held)
 
     def _tuck_other(self, s: ControllerState, k: int) -> ControllerState:
         """Arm k's move is held back by the other arm, which stands where it is, empty, and
