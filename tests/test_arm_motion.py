@@ -346,7 +346,8 @@ def test_an_arm_brings_both_objects_on_its_half_and_the_other_stays_free(station
     arm's side) and then the fastener in front of the person's left hand, and the left arm,
     which may still be holding out the step before's fastener, has nothing to do. (The left
     arm fetching the part from under the right arm waited for it to be done and home: the
-    person waited for the part.)"""
+    person waited for the part.) Between the two, the right arm goes from the middle
+    straight on to the fastener, not by its ready pose."""
     from tcirl_drake.learning.assistance import Assistance, Delivery
     from tcirl_drake.systems.delivery_planner import FAR_SIDE
     controller, stock, q = _from_the_ready_poses(station)
@@ -362,6 +363,13 @@ def test_an_arm_brings_both_objects_on_its_half_and_the_other_stays_free(station
               for step in planned.lanes[1] if step.kind == "offer"}
     assert offers["part_red_hex_1"] == pytest.approx(FAR_SIDE, abs=0.005)
     assert offers["fastener_hex_2"] == pytest.approx(handover_point("left"), abs=0.005)
+    # from backing out of the middle straight on to the fastener, not by the ready pose
+    lane = planned.lanes[1]
+    released = next(i for i, step in enumerate(lane) if step.kind == "wait_released")
+    grasp = next(i for i, step in enumerate(lane) if step.kind == "grasp" and i > released)
+    between = [p.tcp_pose(step.q, "right").translation() for step in lane[released:grasp]
+               if step.kind == "move"]
+    assert between and all(np.linalg.norm(tcp - ready_point("right")) > 0.05 for tcp in between)
 
 
 def test_the_next_part_waits_short_of_its_handover_pose_until_the_last_fastener_is_on(station):

@@ -430,10 +430,13 @@ class DeliveryPlanner:
         part_delivery, tool_delivery = (replace(d, arm=_arm_of_its_half(d))
                                         for d in (part_delivery, tool_delivery))
         part = self._plan_delivery(part_delivery, q_start, elsewhere, t, notes)
-        tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
-                                   tool_elsewhere, t, notes)
+        tool = self._straight_on(part, tool_delivery, tool_elsewhere, t, notes)
+        steps = part.steps[:-1] + tool.steps if tool is not None else None
+        if tool is None:
+            tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
+                                       tool_elsewhere, t, notes)
         plans = [p for p in (part, tool) if p is not None]
-        lanes = in_turn([step for plan in plans for step in plan.steps])
+        lanes = in_turn(steps or [step for plan in plans for step in plan.steps])
         if part and tool and part.arm != tool.arm and tool.alone and \
                 _on_its_side(replace(tool_delivery, arm=tool.arm)):
             lanes = self._second_sets_off_early(lanes, part.arm)
@@ -441,6 +444,27 @@ class DeliveryPlanner:
                        notes.frozen(detours=[n for p in plans for n in p.detours],
                                     tight=[n for p in plans for n in p.tight]),
                        f"{IN_TURN} ({why})")
+
+    def _straight_on(self, part: DeliveryPlan | None, tool_delivery: Delivery,
+                     elsewhere: frozenset[str], t: float, notes: _Notes) -> DeliveryPlan | None:
+        """The fastener's delivery by the arm that has just handed the part over, from
+        where it has backed out of the handover pose straight to the fastener rather than
+        by its ready pose; None when that is not how it goes (another arm, or a plan that
+        would need the other arm moved), and the caller plans it from the ready pose."""
+        if part is None or part.arm != tool_delivery.arm or not part.alone:
+            return None
+        moves = [step for step in part.away.steps if step.kind == "move"]
+        if len(moves) < 2 or part.away.steps[-1] is not moves[-1]:
+            return None
+        q = part.q.copy()
+        k = self._planner.arm_indices(part.arm)
+        q[k] = moves[-2].q[k]
+        tried = _Notes()
+        tool = self._plan_delivery(tool_delivery, q, elsewhere, t, tried, only=True)
+        if tool is None or not tool.alone or tool.arm != part.arm:
+            return None
+        notes.plans += tried.plans
+        return tool
 
     def _through_the_middle(self, part_delivery: Delivery, tool_delivery: Delivery,
                             q_start: np.ndarray, elsewhere: frozenset[str],
