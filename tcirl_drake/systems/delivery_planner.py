@@ -387,9 +387,10 @@ class DeliveryPlanner:
         (``_arm_of_its_half``; both on one half: that arm brings both, and the other is
         free for the step before's fastener or the step after), the second arm setting off
         as soon as the first has left the stack when it can (``_second_sets_off_early``).
-        The part's own arm fetching it from the other's half waited for that arm to be done
-        and home, while that arm fetched the fastener from its half: paper_4x3's assisted
-        steps took 9.6 s against 8.8 s now."""
+        (The part's own arm fetching it from the other's half had to wait for that arm to
+        be done and home: on paper_4x3 a step that went so took 12.0-13.3 s.) An arm that
+        brings both goes straight on from the first handover to the second object
+        (``_straight_on``)."""
         notes = _Notes()
         elsewhere = frozenset(o for o in person_holds if o)   # not where they were seen
         tool_elsewhere = elsewhere | {assistance.part.object_id}
