@@ -26,6 +26,7 @@ Both arms are checked at every sample of a move, the one standing still too.
 from __future__ import annotations
 
 import copy
+import logging
 import math
 from dataclasses import dataclass
 
@@ -109,10 +110,16 @@ class PlanningModel:
         carried = self._add_carried_bodies(builder, stock, grasp_offsets)
         self.diagram = builder.Build()
         plant = self.plant = self.diagram.plant()
-        self.checker = SceneGraphCollisionChecker(
-            model=self.diagram, robot_model_instances=[self._yumi], edge_step_size=EDGE_STEP,
-            env_collision_padding=MIN_CLEARANCE, self_collision_padding=MIN_CLEARANCE,
-            configuration_distance_function=lambda a, b: float(np.max(np.abs(a - b))))
+        drake_log = logging.getLogger("drake")
+        level = drake_log.level
+        drake_log.setLevel(logging.WARNING)     # not its "Allocating contexts ..." line in every run
+        try:
+            self.checker = SceneGraphCollisionChecker(
+                model=self.diagram, robot_model_instances=[self._yumi], edge_step_size=EDGE_STEP,
+                env_collision_padding=MIN_CLEARANCE, self_collision_padding=MIN_CLEARANCE,
+                configuration_distance_function=lambda a, b: float(np.max(np.abs(a - b))))
+        finally:
+            drake_log.setLevel(level)
         self._root = self.diagram.CreateDefaultContext()
         self._context = self.diagram.mutable_plant_context(self._root)
         # where the YuMi's 18 positions sit in the checker's q
