@@ -432,12 +432,14 @@ class DeliveryPlanner:
                                         for d in (part_delivery, tool_delivery))
         part = self._plan_delivery(part_delivery, q_start, elsewhere, t, notes)
         tool = self._straight_on(part, tool_delivery, tool_elsewhere, t, notes)
-        steps = part.steps[:-1] + tool.steps if tool is not None else None
-        if tool is None:
+        if tool is not None:            # the part's last move, home, is left out
+            steps = part.steps[:-1] + tool.steps
+        else:
             tool = self._plan_delivery(tool_delivery, part.q if part else q_start,
                                        tool_elsewhere, t, notes)
+            steps = [step for plan in (part, tool) if plan is not None for step in plan.steps]
         plans = [p for p in (part, tool) if p is not None]
-        lanes = in_turn(steps or [step for plan in plans for step in plan.steps])
+        lanes = in_turn(steps)
         if part and tool and part.arm != tool.arm and tool.alone and \
                 _on_its_side(replace(tool_delivery, arm=tool.arm)):
             lanes = self._second_sets_off_early(lanes, part.arm)
