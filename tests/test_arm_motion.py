@@ -712,11 +712,13 @@ def _the_step_for_cell_11(station):
     return controller, simulator, context, command, delivery
 
 
-def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(station):
+@pytest.mark.parametrize("cell", [11, 8])
+def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(station, cell):
     """The controller alone: the step for cell 11 goes through the middle, the part first.
-    The person takes the part and sets it down on cell 11 before the fastener is held out:
-    the observed placements change, but to what this step was for, so the fastener still
-    comes and nothing is put back."""
+    The person takes the part and sets it down before the fastener is held out, on cell
+    11 or on another cell (8): the observed placements change, but to what this step was
+    for or to its part placed elsewhere, which the fastener fits all the same, so the
+    fastener still comes and nothing is put back."""
     from tcirl_drake.systems.policy import PolicyCommand
     controller, simulator, context, command, _ = _the_step_for_cell_11(station)
     part, tool = "part_red_square_1", "fastener_square_1"
@@ -729,7 +731,7 @@ def test_the_part_set_down_before_its_fastener_comes_does_not_stop_the_fastener(
         taken |= {o.object_id for o in s.offers if o is not None}
         if placed_at is None and part in taken and part not in s.held:
             placed_at = t                          # the part lies on cell 11 now
-            command.FixValue(context, PolicyCommand((11,), None))
+            command.FixValue(context, PolicyCommand((cell,), None))
         _person_holds(station, controller, context, (
             tool if tool in taken else None, part if part in taken and placed_at is None else None))
         if tool in taken and s.held == (None, None) and all(lane.done for lane in s.lanes):
@@ -806,3 +808,68 @@ def test_fetching_ahead_an_arm_waits_to_cross_to_the_half_of_an_arm_still_handin
     else:
         assert lanes[0].steps == left
         assert lanes[1].steps == rest + right
+
+
+@pytest.mark.parametrize("person_busy", [False, True])
+def test_what_the_person_leaves_held_out_goes_back_and_the_arms_make_room_at_the_stack(
+        station, person_busy):
+    """The controller alone, asked for the step for cell 11 (part_red_square_1 to the
+    right hand, fastener_square_1 to the left). The person takes neither, hands empty. With
+    both palms still (the person refused the part and waits for the arms to clear the way
+    to the stack), DECLINED_AFTER_S after an object is held out the arms put back what they
+    hold, on its slot, and go home tucked back, clear of the stack; nothing is fetched
+    again for that state until the person has held something (of their own) and put it
+    down, and the next placement is served. With a palm moving (the person busy with
+    something else), the objects stay held out."""
+    from tcirl_drake.learning.assistance import Assistance
+    from tcirl_drake.systems.dual_arm_controller import DECLINED_AFTER_S
+    from tcirl_drake.systems.policy import PolicyCommand
+    from pydrake.math import RigidTransform
+    controller, simulator, context, command, delivery = _the_step_for_cell_11(station)
+    plant = station.plant
+    still = list(plant.get_body_poses_output_port().Eval(
+        plant.GetMyContextFromRoot(station.create_context())))
+    palm = plant.GetBodyByName("right_hand").index()
+    held_out_at, t = None, 0.0
+    while t < 40.0:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        if held_out_at is None and any(s.offers):
+            held_out_at = t
+        poses = list(still)
+        if person_busy:          # the right palm going to and fro, 5 cm each way
+            poses[palm] = RigidTransform(still[palm].translation() + [0, 0.05 * np.sin(3 * t), 0])
+        controller.GetInputPort("body_poses").FixValue(context, poses)
+        if s.declines and all(lane.done for lane in s.lanes) or \
+                person_busy and held_out_at is not None and t > held_out_at + 3 * DECLINED_AFTER_S:
+            break
+    assert held_out_at is not None
+    if person_busy:
+        assert not s.declines and not s.returning and any(s.offers)
+        return
+    declined = {object_id for _, object_id in s.declines}
+    assert declined and declined <= {"part_red_square_1", "fastener_square_1"}
+    assert min(at for at, _ in s.declines) >= held_out_at + DECLINED_AFTER_S - 0.05
+    returned = {object_id for _, object_id, _ in s.notes.returned}
+    assert declined <= returned and s.held == (None, None)     # (the fastener: not yet picked)
+    assert all(controller.delivery_planner.at_sync(s.q, arm) for arm in ("left", "right"))
+    def started():
+        return len(context.get_abstract_state(0).get_value().notes.started)
+    before = started()
+    simulator.AdvanceTo(t + 3.0)                 # the same state: nothing fetched again
+    _person_holds(station, controller, context, ("fastener_square_2", None))
+    simulator.AdvanceTo(t + 4.0)                 # nor while the person fetches something
+    assert started() == before
+    _person_holds(station, controller, context, (None, None))
+    simulator.AdvanceTo(t + 7.0)                 # and has put it down: served again,
+    assert started() > before                    # each arm first back to its ready pose
+    s = context.get_abstract_state(0).get_value()
+    for k, arm in enumerate(("left", "right")):
+        moves = [step for step in s.lanes[k].steps if step.kind == "move"]
+        assert not moves or controller.delivery_planner.at_ready(moves[0].q, arm)
+    before = started()
+    command.FixValue(context, PolicyCommand((8,), 10, Assistance(
+        10, delivery("part_red_square_2", "right"), delivery("fastener_square_2", "left"))))
+    simulator.AdvanceTo(t + 14.0)                # the person placed at 8: the next step
+    assert started() > before

@@ -630,3 +630,82 @@ def test_a_hand_that_set_its_part_down_stays_over_the_cell_while_an_arm_is_in_it
     simulator.AdvanceTo(3.0)
     home_palm = SHOULDERS["right"] + HOME[3:]
     assert right_palm() == pytest.approx(home_palm if arm_leaves else over_cell)
+
+
+@pytest.mark.parametrize("arm", ["none", "standing", "moving"])
+def test_a_person_refusing_the_part_keeps_the_fastener_in_hand_and_waits_for_an_arm_in_the_way(
+        scene, arm):
+    """The person (parts right, fasteners left) holds the fastener the robot handed over
+    and is offered a part their rules do not allow at their next cell (9): they refuse it
+    and fetch, with the right hand, a part that fits the fastener in the left hand, which
+    they keep (the fastener is not swapped for another one from the stack). An arm in the
+    hand's way to the stack holds them back: standing still, for ARM_PATIENCE_S; moving
+    (going somewhere, as an arm putting back the refused part), as long as it moves."""
+    from dataclasses import replace as replaced
+    from tcirl_drake.systems.simulated_human import ARM_PATIENCE_S, HumanState
+    location, tool = 9, "fastener_square_1"
+    refused = next(k for k, o in sorted(scene.objects.items()) if o.is_part
+                   and not paper_rules().allows(GRID, location, o.kind))
+    held_out = (0.24, 0.16, 0.17)
+    n = len(_poses(scene))
+    human = _human(replaced(scene, arm_chains=((n, n + 1),)), WorkingStyle(), fetch_all=False)
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    # over the stack's middle, where every fetch passes (or far away)
+    arm_at = np.array([0.12, 0.0, 0.30]) if arm != "none" else np.array([-1.0, 0.0, 1.0])
+
+    def poses(t):
+        at = arm_at + ([0.0, 0.05 * np.sin(4 * t), 0.0] if arm == "moving" else 0.0)
+        return _poses(scene, moved={refused: held_out}) + [RigidTransform(list(at)),
+                                                            RigidTransform(list(at + [0, 0, 0.05]))]
+    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
+    human.GetInputPort("robot_grasp").FixValue(context, (None, refused))
+    context.get_mutable_abstract_state(0).set_value(HumanState(q=HOME.copy(), held=(tool, None)))
+    t, set_off = 0.0, None
+    while t < 3 * ARM_PATIENCE_S and set_off is None:
+        t = round(t + 0.02, 6)
+        human.GetInputPort("body_poses").FixValue(context, poses(t))
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        if s.index < len(s.steps):
+            set_off = t
+    assert [r[1:] for r in s.refused] == [(refused, location)]
+    if arm == "moving":
+        assert set_off is None                  # still waiting, the arm still moving
+        return
+    assert set_off is not None and s.held == (tool, None)
+    assert (set_off > ARM_PATIENCE_S) == (arm == "standing") and set_off < ARM_PATIENCE_S + 0.5
+    (hand, part), = [(step.hand, step.object_id) for step in s.steps if step.kind == "grasp"]
+    assert hand == "right" and paper_rules().allows(GRID, location, scene.objects[part].kind)
+    assert same_shape_tool(scene.objects[part].kind, scene.objects[tool].kind)
+
+
+@pytest.mark.parametrize("holding", [False, True])
+def test_a_person_the_robot_brings_nothing_they_lack_fetches_it_after_patience_s(scene, holding):
+    """After their first two placements the person waits for the robot. Holding nothing,
+    with the robot's grippers empty (it could bring neither object, or left the step to
+    the person), they fetch a part and its fastener after PATIENCE_S; with a part set down
+    on its cell, the robot carrying only another part (the next step's, over the stack),
+    they fetch its fastener after PATIENCE_S (before, a robot holding anything kept them
+    waiting)."""
+    from tcirl_drake.systems.simulated_human import PATIENCE_S, HumanState
+    part, other = "part_blue_square_1", "part_blue_square_2"
+    robot = (None, other) if holding else (None, None)
+    human, simulator, context = _after_two_placements(scene, robot, {other: (0.085, 0.11, 0.18)})
+    context.get_mutable_abstract_state(0).set_value(HumanState(q=HOME.copy()) if not holding else
+                                                    HumanState(q=HOME.copy(), goal=9, placed=(9,),
+                                                               part_down=(9, part)))
+    simulator.AdvanceTo(PATIENCE_S - 0.1)
+    s = context.get_abstract_state(0).get_value()
+    assert s.index >= len(s.steps)                   # still waiting
+    simulator.AdvanceTo(PATIENCE_S + 0.2)
+    s = context.get_abstract_state(0).get_value()
+    grasps = [(step.hand, step.object_id) for step in s.steps if step.kind == "grasp"]
+    if holding:
+        (hand, tool), = grasps
+        assert hand == "left" and same_shape_tool(scene.objects[part].kind, scene.objects[tool].kind)
+    else:
+        (part_hand, fetched), (tool_hand, tool) = grasps
+        assert (part_hand, tool_hand) == ("right", "left") and s.goal == 9
+        assert paper_rules().allows(GRID, 9, scene.objects[fetched].kind)
+        assert same_shape_tool(scene.objects[fetched].kind, scene.objects[tool].kind)

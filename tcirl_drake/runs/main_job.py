@@ -198,7 +198,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
     notes = [f"could not deliver {object_id}: {reason}"
              for object_id, arm, reason in workcell.arm_notes().failures]
     notes.append(arm_paths_text(workcell.arm_notes(), workcell.arm_waits(), workcell.arm_aheads(),
-                                workcell.arm_stops()))      # printed with the report
+                                workcell.arm_stops(), workcell.arm_declines()))  # printed with the report
     files = [_timeline(workcell, out / "timeline.png", f"collaboration on {extended.grid}",
                        record.fluency.waiting if record.fluency else ())]
     if meshcat is not None:
@@ -216,10 +216,10 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
     return model, extended, record, paths, timing, files, notes, list(workcell.violations())
 
 
-def arm_paths_text(notes, waits=(), aheads=(), stops=()) -> str:
+def arm_paths_text(notes, waits=(), aheads=(), stops=(), declines=()) -> str:
     """What the path check did in words (moves re-routed, and any it could not clear), how
-    long the arms held moves back to keep apart, the steps fetched ahead, and the stops for
-    what the person held."""
+    long the arms held moves back to keep apart, the steps fetched ahead, the stops for
+    what the person held, and the objects held out that the person did not take."""
     from tcirl_drake.systems.planning_model import MIN_CLEARANCE
     held = sum(1 for *_, ok in aheads if ok)
     text = (f"arm paths: {len(notes.detours)} moves re-routed to keep "
@@ -227,7 +227,9 @@ def arm_paths_text(notes, waits=(), aheads=(), stops=()) -> str:
             f"{len(waits)} moves held back {sum(w for _, _, w in waits):.1f} s in all to keep "
             f"the arms apart while both moved; {len(aheads)} steps fetched ahead, "
             f"{held} as predicted, {len(aheads) - held} not; {len(stops)} stops "
-            f"{sum(w for *_, w in stops):.1f} s in all for the person's hands and what they held")
+            f"{sum(w for *_, w in stops):.1f} s in all for the person's hands and what they held; "
+            f"{len(declines)} objects held out and not taken, put back"
+            + "".join(f" ({object_id} at {t:.1f} s)" for t, object_id in declines))
     for t, arm, doing, near, distance, start, end in notes.tight:
         text += (f"; at {t:.1f} s the {arm} arm {doing} from {_xyz(start)} to {_xyz(end)} m "
                  f"passes {distance * 1e3:.0f} mm from {near} (no clear way found)")

@@ -554,7 +554,7 @@ class DeliveryPlanner:
                 j = step.until - 1
                 tuck = other[j] if step.kind == "after" and 0 <= j < len(other) else None
                 if tuck is not None and tuck.kind == "move" and tuck.fingers == FINGERS_CLOSED \
-                        and self._at_sync(tuck.q, tuck.arm):
+                        and self.at_sync(tuck.q, tuck.arm):
                     out[k][i] = replace(step, until=j)
         return tuple(tuple(lane) for lane in out)
 
@@ -801,7 +801,7 @@ class DeliveryPlanner:
                     q = home
                     goal[still] = home[still]
                     first = self._clearance.along(q, goal, step.arm, held, ignore, allowance)
-            if first.distance < MIN_CLEARANCE and self._at_sync(q, step.arm) and held is None:
+            if first.distance < MIN_CLEARANCE and self.at_sync(q, step.arm) and held is None:
                 ready = self._leaving_sync(q, step.arm, ignore)
                 if ready is not None:     # the delivery starts with this move, then
                     out.append(Step("move", step.arm, ready, fingers=FINGERS_CLOSED,
@@ -829,7 +829,7 @@ class DeliveryPlanner:
             q = goal
         return ClearedPlan(out, q, detours, tight, target)
 
-    def _at_sync(self, q: np.ndarray, arm: str) -> bool:
+    def at_sync(self, q: np.ndarray, arm: str) -> bool:
         k = self._planner.arm_indices(arm)
         return bool(np.allclose(q[k], self._planner.with_arm_at_sync(q, arm)[k], atol=0.02))
 
@@ -847,6 +847,13 @@ class DeliveryPlanner:
         ready = q.copy()
         ready[self._planner.arm_indices(arm)] = self._ready_q[arm]
         return ready
+
+    def untucking(self, q: np.ndarray, arm: str) -> Step | None:
+        """The move of ``arm``, tucked back into its home pose at q, to its ready pose,
+        if that keeps clear: deliveries are planned from there (planned from the home
+        pose, IK's answers for some objects swung the elbow out over the person's side)."""
+        ready = self._leaving_sync(q, arm, frozenset())
+        return None if ready is None else Step("move", arm, ready, fingers=FINGERS_CLOSED)
 
     def _leaving_sync(self, q: np.ndarray, arm: str, ignore: frozenset[str]) -> np.ndarray | None:
         """q with ``arm`` moved from the synchronisation pose to its ready pose, fingers
@@ -914,16 +921,19 @@ class DeliveryPlanner:
         return bool(np.linalg.norm(self._planner.tcp_pose(q, arm).translation()
                                    - ready_point(arm)) < 0.01)
 
-    def plan_return(self, q: np.ndarray, arms, person_holds, t: float) -> Planned:
+    def plan_return(self, q: np.ndarray, arms, person_holds, t: float,
+                    out_of_the_way: bool = False) -> Planned:
         """After an abort (the person moved on during a delivery), from q: each arm of
         ``arms`` ((arm, held, back, letting_go), in the order they go) lets go of what the
         person took (``letting_go``), or puts back what it holds (``back``: as Step.back),
-        or rises above the stack; then goes home. Each move is checked like a delivery's."""
+        or rises above the stack; then goes home: to its ready pose, or
+        (``out_of_the_way``) tucked back into the YuMi's home pose, clear of the stack, for
+        the person to fetch from it. Each move is checked like a delivery's."""
         ignore = frozenset(o for o in person_holds if o)
         notes, steps, detours, tight = _Notes(), [], [], []
         for arm, held, back, letting_go in arms:
-            plan = self._cleared(self._going_home(arm, q, held, back, letting_go, t, notes), q,
-                                 ignore, held or "", t)
+            plan = self._cleared(self._going_home(arm, q, held, back, letting_go, t, notes,
+                                                  out_of_the_way), q, ignore, held or "", t)
             detours += plan.detours
             tight += plan.tight
             steps += plan.steps
@@ -931,12 +941,22 @@ class DeliveryPlanner:
         return Planned(in_turn(steps), notes.frozen(detours, tight))
 
     def _going_home(self, arm: str, q: np.ndarray, held: str | None, back: tuple,
-                    letting_go: str | None, t: float, notes: _Notes) -> list[Step]:
-        """One arm's way home after an abort, from q."""
+                    letting_go: str | None, t: float, notes: _Notes,
+                    out_of_the_way: bool = False) -> list[Step]:
+        """One arm's way home after an abort, from q; out of the way: on from the ready
+        configuration into the home pose, fingers closed (the way back of
+        ``_leaving_sync``: straight from above the stack, the forearm went 70 mm into the
+        robot's body)."""
         try:
             home = self._planner.solve(arm, top_down(ready_point(arm)), q, "the ready pose").q
         except UnreachableTarget:
             home = q
+        tuck = []
+        if out_of_the_way and self._ready_configuration(q, arm) is not None:
+            home = self._ready_configuration(q, arm)
+            tucked = self._planner.with_arm_at_sync(home, arm)
+            tucked[self._finger_q[arm]] = FINGERS_CLOSED
+            tuck = [Step("move", arm, tucked, fingers=FINGERS_CLOSED)]
         steps = []
         if letting_go is not None:
             steps = [Step("wait_released", arm, object_id=letting_go)]
@@ -954,5 +974,5 @@ class DeliveryPlanner:
                         arm, top_down((x, y, TRANSIT_HEIGHT)), q, "a pose above the stack").q)]
                 except UnreachableTarget:
                     pass
-        return steps + [Step("move", arm, home)]
+        return steps + [Step("move", arm, home)] + tuck
 

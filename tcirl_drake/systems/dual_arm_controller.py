@@ -27,7 +27,12 @@ hand has moved on: the plans see the objects where they lay, not the hand's path
 An arm holding an object out lets go on its own once the person has it (an ``offer``).
 When the person does something else during a delivery (the observed placements change
 to anything but this step's location placed: the person sets the part down before taking
-its fastener), the arms put back what they hold and go home, then it plans afresh.
+its fastener), the arms put back what they hold and go home, then it plans afresh (the
+step's part, handed over, placed on another cell: its fastener still comes). When the
+person leaves what is held out (a hand free, both hands still for DECLINED_AFTER_S: they
+refused it and wait for the arms to clear the way to the stack), the arms put it back and
+go home tucked back, clear of the stack, kept in ``declines``; that state is not served
+again until the person has held something and let go of it.
 
 The next step is planned once the person's placement for the step under way is seen and
 both of its objects are off the stack, queued behind what each lane still has to do: the
@@ -82,6 +87,12 @@ SLOW_MARGIN = 0.08               # m
 SLOW_SPEED = 0.8 * NEAR_HAND_SPEED
 ARMS_CHECK_STEP = 0.02           # s between the instants at which the arms are checked apart
 ARMS_RETRY = 0.1                 # s between checks of a held-back move while the other arm moves
+# An object held out that the person has not taken while a hand was free and both hands
+# stood still for this long is not wanted (the person refused it and waits for the arm to
+# clear the way to the stack, or cannot take it yet): the robot puts it back and leaves
+# that step to the person.
+DECLINED_AFTER_S = 1.5
+PALM_STILL = 0.01                # m: a palm that stays this close to where it was stands still
 # Speed and separation monitoring (after ISO/TS 15066): both motions stop while, STOP_AHEAD
 # seconds from now at the speed they go, an arm (or what it carries) would be within
 # STOP_DISTANCE of a palm or an object the person holds and closer than now; they go on when the
@@ -98,6 +109,7 @@ class Offer(Immutable):
     object_id: str
     back: tuple = ()                 # as Step.back: to put it back if the person moves on
     since: float | None = None       # when the tracker first saw the person holding it
+    at: float = 0.0                  # when it was held out
 
 
 @dataclass(frozen=True)
@@ -144,6 +156,12 @@ class ControllerState(Immutable):
     fastest: tuple[tuple[float, int, float, float], ...] = ()  # (t, location, left s, right s)
     stopped: tuple[float, str] | None = None   # (since, the object) a protective stop under way
     stops: tuple[tuple[float, str, float], ...] = ()   # (t, the object the person held, s)
+    palms_still: tuple = ()          # (the palms' positions, since when they stood there)
+    # the placed-state whose objects were not taken, and whether the person has held
+    # something since (once they have let go of it again, they may want them now)
+    declined: tuple[tuple[int, ...], bool] | None = None
+    made_room: bool = False          # the arms went home tucked back for the person
+    declines: tuple[tuple[float, str], ...] = ()       # (t, the object put back untaken)
 
 
 def _same(outcome, ahead: Assistance) -> bool:
@@ -246,6 +264,11 @@ class DualArmController(LeafSystem):
             return s.stops
         since, what = s.stopped
         return s.stops + ((since, what, round(context.get_time() - since, 3)),)
+
+    def declines(self, context) -> tuple[tuple[float, str], ...]:
+        """Each object held out that the person did not take, and that the arm put back
+        (see DECLINED_AFTER_S): (t, object)."""
+        return self._now(context).declines
 
     def _lane_time(self, q: np.ndarray, k: int, steps) -> float:
         """Arm k's time for ``steps`` from q: its moves as the controller plays them, plus
@@ -378,6 +401,17 @@ class DualArmController(LeafSystem):
                         location=s.ahead.location if held else s.location,
                         aheads=s.aheads + ((t, s.ahead.location, held),))
         busy = not all(lane.done for lane in s.lanes)
+        s = self._watch_palms(s, t, context)
+        declined = self._not_taken(s, t, context) if busy and not s.returning else ()
+        if declined:
+            s = replace(self._abort(s, t, self._observe(context), out_of_the_way=True),
+                        declined=(command.placed, False), made_room=True,
+                        declines=s.declines + tuple((t, object_id) for object_id in declined))
+        elif s.declined is not None:
+            s = replace(s, declined=self._still_declined(s.declined, command.placed,
+                                                         self._human.Eval(context)))
+        if self._placed_elsewhere(s, command.placed):
+            s = replace(s, location=command.placed[-1])    # its fastener goes there too
         # the person setting down the part of the step under way, before taking its
         # fastener, is not doing something else
         as_planned = command.placed in (s.handled, self._after_step(s))
@@ -392,12 +426,13 @@ class DualArmController(LeafSystem):
         # when the person placed a part of their own, the one held out refused)
         placed_under_way = command.placed == self._after_step(s) and s.ahead_for is None and \
             self._all_picked(s) and s.part not in s.held
-        if (homeward or placed_under_way) and command.placed != s.handled and \
+        declined_for = s.declined[0] if s.declined is not None else None
+        if (homeward or placed_under_way) and command.placed not in (s.handled, declined_for) and \
                 isinstance(command.outcome, Assistance):
             s = self._plan(s, command.outcome, t, context)
             s = replace(s, handled=command.placed, location=command.outcome.location)
         elif self._fetch_ahead and self._all_picked(s) and command.placed == s.handled and \
-                command.ahead is not None and s.ahead_for is None:
+                command.ahead is not None and s.ahead_for is None and command.placed != declined_for:
             s = self._plan(s, command.ahead, t, context)
             s = replace(s, ahead_for=command.expected, ahead=command.ahead)
         s = self._advance(s, t, context)
@@ -405,6 +440,37 @@ class DualArmController(LeafSystem):
         s = self._protective_stop(s, t, rate, context)
         state.get_mutable_abstract_state(self._state).set_value(
             replace(s, rate=0.0 if s.stopped is not None else rate))
+
+    def _watch_palms(self, s: ControllerState, t: float, context) -> ControllerState:
+        """Since when the person's palms have stood still (within PALM_STILL)."""
+        if not self._poses.HasValue(context):
+            return s
+        poses = self._poses.Eval(context)
+        palms = np.array([poses[h].translation() for h in self._hand_bodies])
+        if s.palms_still and float(np.max(np.linalg.norm(palms - s.palms_still[0], axis=1))) < PALM_STILL:
+            return s
+        return replace(s, palms_still=(palms, t))
+
+    @staticmethod
+    def _still_declined(declined, placed, holds):
+        """The person left what was held out for the placed-state ``declined[0]``: it
+        is not held out again for it until they have held something (a part or fastener
+        of their own, or the fastener of a part already down) and let go of it again."""
+        state, held_since = declined
+        if placed != state or (held_since and all(h is None for h in holds)):
+            return None
+        return state, held_since or any(h is not None for h in holds)
+
+    def _not_taken(self, s: ControllerState, t: float, context) -> tuple[str, ...]:
+        """The objects held out that the person has left for DECLINED_AFTER_S with a hand
+        free and both hands still (a person who wants it takes it within OFFER_STILL_S
+        of its standing still; one busy with the step before is moving)."""
+        if not s.palms_still or all(o is None for o in s.offers) or \
+                all(h is not None for h in self._human.Eval(context)):
+            return ()
+        still_since = s.palms_still[1]
+        return tuple(offer.object_id for offer in s.offers if offer is not None
+                     and offer.since is None and t - max(offer.at, still_since) >= DECLINED_AFTER_S)
 
     def _protective_stop(self, s: ControllerState, t: float, rate: float, context
                          ) -> ControllerState:
@@ -443,8 +509,17 @@ class DualArmController(LeafSystem):
 
     def _plan(self, s: ControllerState, assistance: Assistance, t: float, context) -> ControllerState:
         """``assistance`` planned from where the arms are going and queued after what each
-        lane still has to do; its lanes' times at the speed limits kept (``fastest``)."""
+        lane still has to do; its lanes' times at the speed limits kept (``fastest``). An
+        arm tucked back to make room for the person (after they left what it held out)
+        first goes back to its ready pose."""
         start = self._lane_ends(s)
+        for k, arm in enumerate(ARMS):
+            untuck = self.delivery_planner.untucking(start, arm) \
+                if s.made_room and self.delivery_planner.at_sync(start, arm) else None
+            if untuck is not None:
+                s = self._set_lane(s, k, replace(s.lanes[k], steps=s.lanes[k].steps + (untuck,)))
+                start = self._lane_ends(s)
+        s = replace(s, made_room=False)
         planned = self.delivery_planner.plan_assistance(assistance, start, t, self._observe(context))
         fastest = (t, assistance.location) + tuple(
             self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
@@ -474,6 +549,19 @@ class DualArmController(LeafSystem):
     def _after_step(s: ControllerState) -> tuple[int, ...] | None:
         """The placed-state once the step under way is placed."""
         return None if s.handled is None or s.location is None else s.handled + (s.location,)
+
+    @staticmethod
+    def _placed_elsewhere(s: ControllerState, placed: tuple[int, ...]) -> bool:
+        """The person has placed the step's part, handed over, on another cell than
+        predicted: the fastener fits it all the same, so it still comes (put back, the
+        person would wait PATIENCE_S for it and fetch it themselves)."""
+        if s.handled is None or s.location is None or s.part is None or s.ahead_for is not None \
+                or placed[:-1] != s.handled or len(placed) != len(s.handled) + 1 \
+                or placed[-1] == s.location:
+            return False
+        still_ours = s.part in s.held or any(o is not None and o.object_id == s.part for o in s.offers)
+        return not still_ours and not any(step.kind == "grasp" and step.object_id == s.part
+                                          for lane in s.lanes for step in lane.steps[lane.index:])
 
     @staticmethod
     def _all_picked(s: ControllerState) -> bool:
@@ -530,11 +618,14 @@ class DualArmController(LeafSystem):
                    side * self._planner.tcp_pose(step.q, ARMS[k]).translation()[1] < -0.01
                    for step in steps)
 
-    def _abort(self, s: ControllerState, t: float, person_holds=()) -> ControllerState:
+    def _abort(self, s: ControllerState, t: float, person_holds=(),
+               out_of_the_way: bool = False) -> ControllerState:
         """The observed state moved on during a delivery (the person did something else):
         from where the arms are now, one after the other (first the ones moving), each
         puts back what it holds (what the person has already taken it lets go of), rises
-        clear of the stack and goes home; then it plans afresh."""
+        clear of the stack and goes home; then it plans afresh. ``out_of_the_way``: the
+        person will fetch from the stack, so every arm (one that has not set off too) goes
+        home tucked back clear of it, not to its ready pose over the stack's back rows."""
         q, _ = self._reference(s, tuple(lane.progress for lane in s.lanes))
         order = sorted(range(2), key=lambda k: s.lanes[k].motion is None)
         offers, arms = list(s.offers), []
@@ -549,10 +640,11 @@ class DualArmController(LeafSystem):
                 offers[k], back = None, offers[k].back
             still = lane.motion is None and (self.delivery_planner.at_ready(q, arm) or not any(
                 step.kind == "move" for step in lane.steps[: lane.index]))    # has not set off
-            if held is None and letting_go is None and still:
+            if held is None and letting_go is None and still and (
+                    not out_of_the_way or self.delivery_planner.at_sync(q, arm)):
                 continue
             arms.append((arm, held, back, letting_go))
-        planned = self.delivery_planner.plan_return(q, arms, person_holds, t)
+        planned = self.delivery_planner.plan_return(q, arms, person_holds, t, out_of_the_way)
         targets = tuple(target if held is not None or offer is not None else None
                         for target, held, offer in zip(s.targets, s.held, offers))
         return replace(self._run(replace(s, q=q, lanes=(Lane(), Lane())), planned), returning=True,
@@ -633,7 +725,7 @@ class DualArmController(LeafSystem):
                             fingers=_with(s.fingers, k, step.fingers))
                 lane = replace(lane, index=lane.index + 1)
             elif step.kind == "offer":
-                s = replace(s, offers=_with(s.offers, k, Offer(step.object_id, step.back)))
+                s = replace(s, offers=_with(s.offers, k, Offer(step.object_id, step.back, at=t)))
                 lane = replace(lane, index=lane.index + 1)
             elif step.kind == "wait_released":
                 if s.offers[k] is not None:

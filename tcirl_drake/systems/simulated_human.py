@@ -16,8 +16,10 @@ Its decisions come from its scenario style, never from the learned model:
   next: with the part in hand and the fastener not yet held out, it sets the part down on
   its cell, then takes the fastener and puts it on; with both in hand, the part and then
   the fastener on it. A part that does not fit there is refused (left in the gripper,
-  listed in ``refused``) and the person fetches a fitting part and fastener from the
-  stack instead.
+  listed in ``refused``) and the person fetches a fitting part from the stack instead
+  (one that fits the fastener already in hand, else a part and its fastener), waiting
+  while an arm is in the hand's way (see ``_waiting_for_arm``). A person the robot brings
+  nothing they lack for PATIENCE_S fetches it themselves.
 
 Every motion of a hand is one MTM-1 element (reach, grasp, move, position, release; see
 mtm1.py) and takes the element's time: the hand follows the element's path (over the
@@ -72,6 +74,8 @@ ARM_CLEARANCE = 0.12              # a hand about to place keeps its palm and wha
                                   # this far from the robot's forearms, wrists, grippers and
                                   # fingers (points along them, m) ...
 ARM_PATIENCE_S = 3.0              # ... waiting for an arm in the way at most this long
+                                  # after it last moved (one moving is going somewhere)
+ARM_MOVED = 0.02                  # an arm point this far (m) from where it was has moved
 
 
 @dataclass(frozen=True)
@@ -96,7 +100,9 @@ class HumanState(Immutable):
     seen: tuple[tuple[str, tuple], ...] = ()   # robot-held objects: (last position, still since)
     waiting_since: float | None = None         # holding one object, waiting for the other
     part_down: tuple[int, str] | None = None   # (location, part) set down, its fastener to come
-    arm_in_the_way_since: float | None = None  # both in hand, waiting for an arm to move away
+    arm_in_the_way_since: float | None = None  # waiting for an arm in the way to move away,
+    arm_seen: np.ndarray | None = None         # and where its points were then
+    fetching_own: int | None = None            # refused what was held out for this location
     mistakes: tuple[tuple[float, int], ...] = ()              # (t, location) wrong part placed
     deviations: tuple[tuple[float, int, int], ...] = ()       # (t, style's location, chosen)
     refused: tuple[tuple[float, str, int], ...] = ()          # (t, object, location)
@@ -215,26 +221,34 @@ class SimulatedHuman(LeafSystem):
         demonstration and the placement, so a run replays identically."""
         return np.random.default_rng([self._seed, purpose, self._variety, turn])
 
-    def choose_objects(self, poses, location: int, turn: int = 0,
-                       wrong: bool = False) -> tuple[str, str] | None:
+    def choose_objects(self, poses, location: int, turn: int = 0, wrong: bool = False,
+                       for_tool: str | None = None) -> tuple[str, str] | None:
         """A part the person's rules allow at ``location`` (``wrong``: one they do not) and
-        its fastener, from the stack. People vary what they pick: the kinds that fit are
-        taken in turn (``turn`` + the person's ``variety``), so demonstrations show several
-        shapes per location."""
+        its fastener, from the stack (``for_tool``: a part that fits this fastener, and
+        the fastener). People vary what they pick: the kinds that fit are taken in turn
+        (``turn`` + the person's ``variety``), so demonstrations show several shapes per
+        location."""
+        return next(self._choices(poses, location, turn, wrong, for_tool), None)
+
+    def _choices(self, poses, location: int, turn: int, wrong: bool = False,
+                 for_tool: str | None = None):
+        """Each (part, fastener) ``choose_objects`` could take, the one it takes first."""
         parts = [k for k, o in sorted(self._scene.objects.items())
                  if o.is_part and self._on_stack(poses, k)
-                 and self._rules.allows(self._grid, location, o.kind) != wrong]
+                 and self._rules.allows(self._grid, location, o.kind) != wrong
+                 and (for_tool is None or self._fits(o.kind, self._scene.objects[for_tool].kind))]
         kinds = sorted({self._scene.objects[k].kind for k in parts})
         if kinds:
             first = kinds[(turn + self._variety) % len(kinds)]
             parts.sort(key=lambda k: self._scene.objects[k].kind != first)
         for part in parts:
+            if for_tool is not None:
+                yield part, for_tool
+                continue
             kind = self._scene.objects[part].kind
-            tools = [k for k, o in sorted(self._scene.objects.items())
-                     if o.is_tool and self._on_stack(poses, k) and self._fits(kind, o.kind)]
-            if tools:
-                return part, tools[0]
-        return None
+            for tool in sorted(k for k, o in self._scene.objects.items()
+                               if o.is_tool and self._on_stack(poses, k) and self._fits(kind, o.kind)):
+                yield part, tool
 
     # ---------------------------------------------------------------- running
 
@@ -259,10 +273,9 @@ class SimulatedHuman(LeafSystem):
             part, tool = (s.held[HANDS.index(self.part_hand)], s.held[HANDS.index(self.tool_hand)])
             placing = self._placing(s.goal, part, tool)
             part_down = placing[:next(i for i, step in enumerate(placing) if step.kind == "release")]
-            if self._arm_in_the_way(s.q, part_down, poses):
-                since = t if s.arm_in_the_way_since is None else s.arm_in_the_way_since
-                if t - since < ARM_PATIENCE_S:
-                    return replace(s, arm_in_the_way_since=since)
+            waiting = self._waiting_for_arm(s, part_down, poses, t)
+            if waiting is not None:
+                return waiting
             return replace(s, steps=tuple(placing + self._home()), index=0,
                            placed=s.placed + (s.goal,), goal=None, arm_in_the_way_since=None)
         if s.part_down is not None:
@@ -283,7 +296,9 @@ class SimulatedHuman(LeafSystem):
             chosen = others[draw.integers(len(others))]
             if not s.deviations or s.deviations[-1][1:] != (location, chosen):
                 s = replace(s, deviations=s.deviations + ((t, location, chosen),))
-            return self._fetch_both(s, poses, chosen, turn)
+            return self._fetch_instead(s, poses, chosen, turn, t)
+        if s.fetching_own == location:
+            return self._fetch_instead(s, poses, location, turn, t)
         offer, seen = self._offered(poses, context, dict(s.seen), t)
         s = replace(s, seen=tuple(seen.items()))
         part = s.held[HANDS.index(self.part_hand)]
@@ -291,8 +306,7 @@ class SimulatedHuman(LeafSystem):
                 and (offer is None or self._scene.objects[offer[0]].is_part):
             return self._set_part_down(s, poses, part, t)
         if offer is None:
-            robot_busy = any(o is not None for o in self._robot.Eval(context))
-            return self._maybe_fetch_missing(s, poses, location, t, robot_busy)
+            return self._maybe_fetch_missing(s, poses, location, t, self._robot.Eval(context), turn)
         object_id, position = offer
         info = self._scene.objects[object_id]
         hand = self.part_hand if info.is_part else self.tool_hand
@@ -302,7 +316,7 @@ class SimulatedHuman(LeafSystem):
             # Not what this person wants here: leave it in the gripper and fetch their own.
             if not any(r[1] == object_id for r in s.refused):
                 s = replace(s, refused=s.refused + ((t, object_id, location),))
-            return self._fetch_both(s, poses, location, len(placed))
+            return self._fetch_instead(replace(s, fetching_own=location), poses, location, turn, t)
         return replace(s, steps=tuple(self._taking(hand, object_id, position)), index=0,
                        goal=location)
 
@@ -313,10 +327,9 @@ class SimulatedHuman(LeafSystem):
         other)."""
         x, y, _ = self._placement.cell_centre(self._grid, s.goal)
         placing = self._place(self.part_hand, part, (x, y, self._rest[part] + 0.001))
-        if self._arm_in_the_way(s.q, placing[:-2], poses):
-            since = t if s.arm_in_the_way_since is None else s.arm_in_the_way_since
-            if t - since < ARM_PATIENCE_S:
-                return replace(s, arm_in_the_way_since=since)
+        waiting = self._waiting_for_arm(s, placing[:-2], poses, t)
+        if waiting is not None:
+            return waiting
         # the part hand stays over the cell until the fastener is in the other hand or
         # the robot has none to hold out: the person model moves one hand at a time, so a
         # move home first would hold back the reach for the fastener
@@ -335,10 +348,9 @@ class SimulatedHuman(LeafSystem):
             x, y, _ = self._placement.cell_centre(self._grid, location)
             on_top = self._rest[part] + (self._rest[part] - 0.001) + self._rest[tool] + 0.002
             placing = self._place(self.tool_hand, tool, (x, y, on_top))
-            if self._arm_in_the_way(s.q, part_hand_home + placing[:-2], poses):
-                since = t if s.arm_in_the_way_since is None else s.arm_in_the_way_since
-                if t - since < ARM_PATIENCE_S:
-                    return replace(s, arm_in_the_way_since=since)
+            waiting = self._waiting_for_arm(s, part_hand_home + placing[:-2], poses, t)
+            if waiting is not None:
+                return waiting
             return replace(s, steps=tuple(part_hand_home + placing + self._home()), index=0,
                            goal=None, part_down=None, waiting_since=None, arm_in_the_way_since=None)
         offer, seen = self._offered(poses, context, dict(s.seen), t)
@@ -346,13 +358,12 @@ class SimulatedHuman(LeafSystem):
         if offer is not None and self._scene.objects[offer[0]].is_tool:
             return replace(s, steps=tuple(self._taking(self.tool_hand, *offer)), index=0,
                            waiting_since=None)
-        if part_hand_home and not self._arm_in_the_way(s.q, part_hand_home, poses):
+        if part_hand_home and not self._arm_in_the_way(s.q, part_hand_home, self._arm_points(poses)):
             # nothing held out yet: the part hand goes home, unless an arm stands in its
             # way (one holding the fastener out over the cell: rising from the cell, the
             # palm met its elbow); then it stays over the cell
             return replace(s, steps=tuple(part_hand_home), index=0)
-        robot_busy = any(o is not None for o in self._robot.Eval(context))
-        return self._maybe_fetch_missing(s, poses, location, t, robot_busy)
+        return self._maybe_fetch_missing(s, poses, location, t, self._robot.Eval(context))
 
     def _taking(self, hand: str, object_id: str, position) -> list[HumanStep]:
         """Taking an object held out at ``position``: in front of it, to it, grasp, and back
@@ -394,20 +405,56 @@ class SimulatedHuman(LeafSystem):
         steps = self._fetch(poses, self.part_hand, part) + self._fetch(poses, self.tool_hand, tool)
         return replace(s, steps=tuple(steps), index=0, goal=location)
 
+    def _fetch_instead(self, s: HumanState, poses, location: int, turn: int,
+                       t: float) -> HumanState:
+        """Fetch a part for ``location`` from the stack instead of taking one from the
+        robot (refusing the one held out, or working elsewhere): one that fits the fastener
+        already in hand, if one does, else a part and its fastener, the fastener in hand
+        put back on its slot first. Not through an arm in the way: the arm holding out the
+        refused part stands between the hand and the stack, and an arm at its ready pose
+        over the stack's back row; the person takes objects the arms leave free if any."""
+        tool = s.held[HANDS.index(self.tool_hand)]
+        choices = list(self._choices(poses, location, turn, for_tool=tool))
+        back = []
+        if tool is not None and not choices:
+            x, y, _ = self._scene.slots[tool]
+            back = self._place(self.tool_hand, tool, (x, y, self._rest[tool] + 0.001))
+            tool, choices = None, list(self._choices(poses, location, turn))
+        if not choices:
+            return s
+        arm = self._arm_points(poses)
+
+        def fetching(part, new_tool):
+            return back + self._fetch(poses, self.part_hand, part) + (
+                self._fetch(poses, self.tool_hand, new_tool) if new_tool != tool else [])
+        steps = next((steps for steps in map(lambda c: fetching(*c), choices)
+                      if not self._arm_in_the_way(s.q, steps, arm)), fetching(*choices[0]))
+        waiting = self._waiting_for_arm(s, steps, poses, t)
+        if waiting is not None:
+            return waiting
+        return replace(s, steps=tuple(steps), index=0, goal=location, fetching_own=None,
+                       arm_in_the_way_since=None)
+
     def _maybe_fetch_missing(self, s: HumanState, poses, location: int, t: float,
-                             robot_busy: bool) -> HumanState:
-        """Holding one object, with the robot carrying nothing for PATIENCE_S: fetch the
-        other one (the robot could not bring it)."""
+                             robot_holds, turn: int = 0) -> HumanState:
+        """With the robot carrying nothing the person lacks for PATIENCE_S (it could not
+        bring it, or holds out only what the person cannot take yet): holding one object,
+        fetch the other one; holding none, fetch both."""
         holding = [o for o in s.held if o is not None] or \
             ([s.part_down[1]] if s.part_down is not None else [])
-        if len(holding) != 1 or robot_busy:
+        wanted_tool = bool(holding) and self._scene.objects[holding[0]].is_part
+        bringing = any(o is not None and self._scene.objects[o].is_tool == wanted_tool
+                       for o in robot_holds)
+        if len(holding) > 1 or bringing:
             return replace(s, waiting_since=None)
         if s.waiting_since is None:
             return replace(s, waiting_since=t)
         if t - s.waiting_since < PATIENCE_S:
             return s
+        if not holding:
+            return replace(self._fetch_instead(s, poses, location, turn, t),
+                           waiting_since=None)
         info = self._scene.objects[holding[0]]
-        wanted_tool = info.is_part
         candidates = [k for k, o in sorted(self._scene.objects.items()) if self._on_stack(poses, k)
                       and (o.is_tool and self._fits(info.kind, o.kind) if wanted_tool else
                            o.is_part and self._fits(o.kind, info.kind)
@@ -415,8 +462,12 @@ class SimulatedHuman(LeafSystem):
         if not candidates:
             return s
         hand = self.tool_hand if wanted_tool else self.part_hand
-        return replace(s, steps=tuple(self._fetch(poses, hand, candidates[0])), index=0,
-                       goal=location, waiting_since=None)
+        steps = self._fetch(poses, hand, candidates[0])
+        waiting = self._waiting_for_arm(s, steps, poses, t)
+        if waiting is not None:
+            return waiting
+        return replace(s, steps=tuple(steps), index=0, goal=location, waiting_since=None,
+                       arm_in_the_way_since=None)
 
     def _offered(self, poses, context, seen: dict, t: float):
         """An object a robot gripper has held still for OFFER_STILL_S, out of the stack zone
@@ -437,24 +488,41 @@ class SimulatedHuman(LeafSystem):
                 offer = (object_id, pose)
         return offer, now
 
-    def _arm_in_the_way(self, q: np.ndarray, steps, poses) -> bool:
-        """Some point of the hands' paths for ``steps`` from q (the palm, and what it holds
-        in front of it) passes within ARM_CLEARANCE of a robot arm where it is now: a
-        person does not carry a part into a robot arm (one going back from a handover is
-        slow near the hands, and the path to a cell behind the handover pose crossed it).
-        The person looks before putting the part down; by the time the fastener follows,
-        the arms have gone on."""
+    def _arm_points(self, poses) -> np.ndarray:
+        """Points along both robot arms where they are now: the bodies' origins, then the
+        fingertips (the TCP: a part set down on a cell behind a handover pose met the
+        fingers of the gripper that had just let go of it, 14 cm from the gripper's base),
+        and the points half-way between."""
         points = []
         for chain in self._scene.arm_chains:
-            # the bodies' origins along the arm, then the fingertips (the TCP): a part set
-            # down on a cell behind a handover pose met the fingers of the gripper that had
-            # just let go of it, 14 cm from the gripper's base
             along = [poses[body].translation() for body in chain]
             along.append(poses[chain[-1]].multiply(np.array([0.0, 0.0, TCP_OFFSET])))
             points += along + [(a + b) / 2 for a, b in zip(along, along[1:])]
-        if not points:
+        return np.array(points).reshape(-1, 3)
+
+    def _waiting_for_arm(self, s: HumanState, steps, poses, t: float) -> HumanState | None:
+        """The person waiting before ``steps`` for an arm in their way, or None to go on:
+        none is, or it has stood still there for ARM_PATIENCE_S (so a robot waiting for
+        the person does not wait for ever). One that moves is going somewhere: the
+        person waits on."""
+        arm = self._arm_points(poses)
+        if not self._arm_in_the_way(s.q, steps, arm):
+            return None
+        moved = s.arm_seen is None or s.arm_seen.shape != arm.shape or \
+            float(np.max(np.linalg.norm(arm - s.arm_seen, axis=1))) > ARM_MOVED
+        if s.arm_in_the_way_since is None or moved:
+            return replace(s, arm_in_the_way_since=t, arm_seen=arm)
+        return s if t - s.arm_in_the_way_since < ARM_PATIENCE_S else None
+
+    def _arm_in_the_way(self, q: np.ndarray, steps, arm: np.ndarray) -> bool:
+        """Some point of the hands' paths for ``steps`` from q (the palm, and what it holds
+        in front of it) passes within ARM_CLEARANCE of ``arm`` (points along the robot
+        arms): a person does not carry a part into a robot arm (one going back from a
+        handover is slow near the hands, and the path to a cell behind the handover pose
+        crossed it). The person looks before putting the part down; by the time the
+        fastener follows, the arms have gone on."""
+        if not len(arm):
             return False
-        arm = np.array(points)
         for step in steps:
             if step.kind != "move":
                 continue

@@ -81,6 +81,11 @@ class Workcell:
         (t, object, s)."""
         return self.controller.stops(self.controller.GetMyContextFromRoot(self.context))
 
+    def arm_declines(self) -> tuple:
+        """Each object held out that the person did not take and the arm put back:
+        (t, object)."""
+        return self.controller.declines(self.controller.GetMyContextFromRoot(self.context))
+
     def arm_fastest(self) -> tuple:
         """Each assistance planned: (t, location, the left lane's and the right lane's
         time at the speed limits, nothing waited for)."""
