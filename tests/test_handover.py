@@ -166,7 +166,11 @@ def test_a_refused_part_goes_back_to_its_slot(scenario, paper_logs, catalogue):
     assert all(catalogue[parts[k]].kind.get("colour") == "red" for k in (11, 10))
     (t, refused, location), = workcell.human.refused(workcell.human.GetMyContextFromRoot(workcell.context))
     assert location == 10 and catalogue[refused].kind.get("colour") == "blue"
-    # the refused part goes back, and so does any fastener fetched for it
+    # the refused part goes back, and so does any fastener fetched for it: the person
+    # left it held out, so the arm put it back before they fetched their own, making room
+    # at the stack, and no hand went through an arm on its way there
+    assert refused in [o for _, o in workcell.arm_declines()]
+    assert not [v.describe() for v in workcell.violations() if "hand" in v.what]
     returned = [o for _, o, _ in workcell.arm_notes().returned]
     assert refused in returned and all(not catalogue[o].is_part for o in returned if o != refused)
     plant = workcell.station.plant
