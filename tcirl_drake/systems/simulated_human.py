@@ -427,7 +427,7 @@ class SimulatedHuman(LeafSystem):
         def fetching(part, new_tool):
             return back + self._fetch(poses, self.part_hand, part) + (
                 self._fetch(poses, self.tool_hand, new_tool) if new_tool != tool else [])
-        steps = next((steps for steps in map(lambda c: fetching(*c), choices)
+        steps = next((steps for steps in (fetching(*c) for c in choices)
                       if not self._arm_in_the_way(s.q, steps, arm)), fetching(*choices[0]))
         waiting = self._waiting_for_arm(s, steps, poses, t)
         if waiting is not None:
