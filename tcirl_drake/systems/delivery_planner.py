@@ -947,16 +947,17 @@ class DeliveryPlanner:
         configuration into the home pose, fingers closed (the way back of
         ``_leaving_sync``: straight from above the stack, the forearm went 70 mm into the
         robot's body)."""
-        try:
-            home = self._planner.solve(arm, top_down(ready_point(arm)), q, "the ready pose").q
-        except UnreachableTarget:
-            home = q
+        home = self._ready_configuration(q, arm) if out_of_the_way else None
         tuck = []
-        if out_of_the_way and self._ready_configuration(q, arm) is not None:
-            home = self._ready_configuration(q, arm)
+        if home is not None:
             tucked = self._planner.with_arm_at_sync(home, arm)
             tucked[self._finger_q[arm]] = FINGERS_CLOSED
             tuck = [Step("move", arm, tucked, fingers=FINGERS_CLOSED)]
+        else:
+            try:
+                home = self._planner.solve(arm, top_down(ready_point(arm)), q, "the ready pose").q
+            except UnreachableTarget:
+                home = q
         steps = []
         if letting_go is not None:
             steps = [Step("wait_released", arm, object_id=letting_go)]

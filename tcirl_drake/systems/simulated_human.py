@@ -273,7 +273,7 @@ class SimulatedHuman(LeafSystem):
             part, tool = (s.held[HANDS.index(self.part_hand)], s.held[HANDS.index(self.tool_hand)])
             placing = self._placing(s.goal, part, tool)
             part_down = placing[:next(i for i, step in enumerate(placing) if step.kind == "release")]
-            waiting = self._waiting_for_arm(s, part_down, poses, t)
+            waiting = self._waiting_for_arm(s, part_down, self._arm_points(poses), t)
             if waiting is not None:
                 return waiting
             return replace(s, steps=tuple(placing + self._home()), index=0,
@@ -327,7 +327,7 @@ class SimulatedHuman(LeafSystem):
         other)."""
         x, y, _ = self._placement.cell_centre(self._grid, s.goal)
         placing = self._place(self.part_hand, part, (x, y, self._rest[part] + 0.001))
-        waiting = self._waiting_for_arm(s, placing[:-2], poses, t)
+        waiting = self._waiting_for_arm(s, placing[:-2], self._arm_points(poses), t)
         if waiting is not None:
             return waiting
         # the part hand stays over the cell until the fastener is in the other hand or
@@ -348,7 +348,8 @@ class SimulatedHuman(LeafSystem):
             x, y, _ = self._placement.cell_centre(self._grid, location)
             on_top = self._rest[part] + (self._rest[part] - 0.001) + self._rest[tool] + 0.002
             placing = self._place(self.tool_hand, tool, (x, y, on_top))
-            waiting = self._waiting_for_arm(s, part_hand_home + placing[:-2], poses, t)
+            waiting = self._waiting_for_arm(s, part_hand_home + placing[:-2],
+                                            self._arm_points(poses), t)
             if waiting is not None:
                 return waiting
             return replace(s, steps=tuple(part_hand_home + placing + self._home()), index=0,
@@ -429,7 +430,7 @@ class SimulatedHuman(LeafSystem):
                 self._fetch(poses, self.tool_hand, new_tool) if new_tool != tool else [])
         steps = next((steps for steps in (fetching(*c) for c in choices)
                       if not self._arm_in_the_way(s.q, steps, arm)), fetching(*choices[0]))
-        waiting = self._waiting_for_arm(s, steps, poses, t)
+        waiting = self._waiting_for_arm(s, steps, arm, t)
         if waiting is not None:
             return waiting
         return replace(s, steps=tuple(steps), index=0, goal=location, fetching_own=None,
@@ -463,7 +464,7 @@ class SimulatedHuman(LeafSystem):
             return s
         hand = self.tool_hand if wanted_tool else self.part_hand
         steps = self._fetch(poses, hand, candidates[0])
-        waiting = self._waiting_for_arm(s, steps, poses, t)
+        waiting = self._waiting_for_arm(s, steps, self._arm_points(poses), t)
         if waiting is not None:
             return waiting
         return replace(s, steps=tuple(steps), index=0, goal=location, waiting_since=None,
@@ -500,12 +501,11 @@ class SimulatedHuman(LeafSystem):
             points += along + [(a + b) / 2 for a, b in zip(along, along[1:])]
         return np.array(points).reshape(-1, 3)
 
-    def _waiting_for_arm(self, s: HumanState, steps, poses, t: float) -> HumanState | None:
+    def _waiting_for_arm(self, s: HumanState, steps, arm: np.ndarray, t: float) -> HumanState | None:
         """The person waiting before ``steps`` for an arm in their way, or None to go on:
         none is, or it has stood still there for ARM_PATIENCE_S (so a robot waiting for
         the person does not wait for ever). One that moves is going somewhere: the
-        person waits on."""
-        arm = self._arm_points(poses)
+        person waits on. ``arm``: points along the arms (``_arm_points``)."""
         if not self._arm_in_the_way(s.q, steps, arm):
             return None
         moved = s.arm_seen is None or s.arm_seen.shape != arm.shape or \
