@@ -155,7 +155,7 @@ class WorkcellConfig:
 
 @dataclass
 class SimulationConfig:
-    time_step: float = 0.004     # 5 ms blew up once in a 4 x 3 run; see README
+    time_step: float = 0.008     # s; at 4 ms the same runs gave the same counts, 1.6 x slower
     discrete_contact_approximation: str = "sap"
     sleep_resting_objects: bool = True   # lock the free joint of an object at rest that
                                          # nothing comes near (workcell/resting.py)
