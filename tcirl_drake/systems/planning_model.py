@@ -130,6 +130,9 @@ class PlanningModel:
                         for item in stock}
         self._object_q = {o: slice(b.floating_positions_start(), b.floating_positions_start() + 7)
                           for o, b in self._bodies.items()}
+        self._object_ids = list(self._bodies)
+        self._object_slices = [self._object_q[o] for o in self._object_ids]
+        self._seen_frames = np.full((len(self._object_ids), 3, 4), np.nan)   # none seen yet
         self._grasp_offsets = grasp_offsets
         self._seen = plant.GetPositions(self.diagram.plant_context(self.diagram.CreateDefaultContext()))
         self._away = self._seen.copy()
@@ -164,6 +167,10 @@ class PlanningModel:
                          for arm, side in ARM_SIDE.items()}
         # (arm, object id) -> the body standing for that object in that gripper
         self._carried = {(arm, o): plant.GetBodyByName(name) for (arm, o), name in carried.items()}
+        self._arm_geometries = {arm: [g for b in bodies for g in plant.GetCollisionGeometriesForBody(b)]
+                                for arm, bodies in self._arm_bodies.items()}
+        self._carried_geometries = {key: list(plant.GetCollisionGeometriesForBody(body))
+                                    for key, body in self._carried.items()}
         for (arm, _), body in self._carried.items():
             self._names[body.index()] = f"what the {arm} gripper carries"
         # Paddings and filters are set as whole matrices: one call per pair would take a
@@ -206,15 +213,16 @@ class PlanningModel:
         """Take the objects' poses from the station's ``body_poses`` output. Returns the objects
         seen off the desk (centre above LIFTED_M): something holds them, and they will not
         be where they were seen when the arm gets there."""
-        lifted = set()
-        for o in self._bodies:
-            X = body_poses[self._station_bodies[o]]
-            self._seen[self._object_q[o]] = self._free_body_q(X)
-            if X.translation()[2] > LIFTED_M:
-                lifted.add(o)
+        poses = [body_poses[self._station_bodies[o]] for o in self._bodies]
+        frames = np.array([X.GetAsMatrix34() for X in poses])
+        # most objects lie still (asleep): only those that moved need their quaternion
+        moved = np.nonzero((frames != self._seen_frames).any(axis=(1, 2)))[0]
+        for k in moved:
+            self._seen[self._object_slices[k]] = self._free_body_q(poses[k])
+        self._seen_frames = frames
         for side, index in self._station_hands.items():
             self._palm_seen[side] = body_poses[index].translation()
-        return frozenset(lifted)
+        return frozenset(self._object_ids[k] for k in np.nonzero(frames[:, 2, 3] > LIFTED_M)[0])
 
     def full_q(self, q: np.ndarray, without: frozenset[str] | set[str] = frozenset(),
                objects: bool = True) -> np.ndarray:
@@ -330,9 +338,8 @@ class PlanningModel:
             full[self._hand_q[side]] = palm - self._palm_at_zero[side]
         plant.SetPositions(self._context, full)
         query = plant.get_geometry_query_input_port().Eval(self._context)
-        robot = [g for arm, o in zip(ARM_SIDE, held)
-                 for body in self._arm_bodies[arm] + ([self._carried[(arm, o)]] if o else [])
-                 for g in plant.GetCollisionGeometriesForBody(body)]
+        robot = [g for arm, o in zip(ARM_SIDE, held) for g in self._arm_geometries[arm] + (
+            self._carried_geometries[(arm, o)] if o else [])]
         best = Clearance(math.inf)
         for what, body in targets:
             for b in plant.GetCollisionGeometriesForBody(body):

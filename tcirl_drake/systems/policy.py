@@ -64,7 +64,12 @@ class TcirlPolicy(LeafSystem):
         super().__init__()
         self._model, self._scene, self._homes, self._first = model, scene, dict(arm_homes), human_first
         self._prefer = prefer
+        self._ids = list(scene.object_bodies)
+        self._object_bodies = [scene.object_bodies[o] for o in self._ids]
+        self._slots = np.array([scene.slots[o] for o in self._ids], float)
+        self._items = [StockItem(scene.objects[o], tuple(scene.slots[o])) for o in self._ids]
         self._memo: dict = {}
+        self._last: tuple = ((), None)   # the last call's inputs and command (a pure cache)
         self._promised: dict = {}   # (placed, parts, tools) -> the ``ahead`` given for it
         self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
         self._poses = self.DeclareAbstractInputPort("body_poses",
@@ -73,25 +78,27 @@ class TcirlPolicy(LeafSystem):
         self.DeclareAbstractOutputPort("command", lambda: AbstractValue.Make(PolicyCommand((), None)),
                                        self._calc)
 
-    def _on_slot(self, object_id: str, poses) -> bool:
-        p = poses[self._scene.object_bodies[object_id]].translation()
-        slot = np.array(self._scene.slots[object_id])
-        return np.linalg.norm(p[:2] - slot[:2]) < ON_SLOT_M and p[2] - slot[2] < ON_DESK_M
+    def _on_slots(self, poses) -> np.ndarray:
+        """For each object (scene order), whether it lies on its stack slot."""
+        p = np.array([poses[b].translation() for b in self._object_bodies])
+        off = p - self._slots
+        return (np.hypot(off[:, 0], off[:, 1]) < ON_SLOT_M) & (off[:, 2] < ON_DESK_M)
 
-    def stock(self, poses, robot_holds=(), committed=()) -> Stock:
-        """The objects on their stack slots, and those a robot gripper holds, less the
-        ``committed`` ones (a gripper holds them for a step under way, on their slot still
-        the moment it has closed on them)."""
-        return Stock([StockItem(self._scene.objects[o], tuple(self._scene.slots[o]))
-                      for o in self._scene.object_bodies if o not in committed and
-                      (o in robot_holds or self._on_slot(o, poses))])
+    def stock(self, poses, robot_holds=(), committed=(), on_slots=None) -> Stock:
+        """The objects on their stack slots (``on_slots``, if already known), and those a
+        robot gripper holds, less the ``committed`` ones (a gripper holds them for a step
+        under way, on their slot still the moment it has closed on them)."""
+        on = self._on_slots(poses) if on_slots is None else on_slots
+        return Stock([item for o, item, here in zip(self._ids, self._items, on)
+                      if o not in committed and (o in robot_holds or here)])
 
     def strays(self, poses, task: TaskState, held: set[str]) -> list[tuple[str, np.ndarray]]:
         """Objects off their stack slots that are neither placed in the grid nor held: for
         instance knocked off by an arm. They no longer count as stock."""
         settled = {o for _, o in task.parts} | {o for _, o in task.tools if o} | held
-        return [(o, poses[body].translation()) for o, body in self._scene.object_bodies.items()
-                if o not in settled and not self._on_slot(o, poses)]
+        return [(o, poses[body].translation()) for o, body, here in
+                zip(self._ids, self._object_bodies, self._on_slots(poses))
+                if o not in settled and not here]
 
     def observations(self, task: TaskState) -> list[Observation]:
         """The placements so far as the learner takes them: where, which part and which
@@ -144,10 +151,16 @@ class TcirlPolicy(LeafSystem):
         return self._memo[key]
 
     def _calc(self, context, output):
-        holds = self._robot.Eval(context) if self._robot.HasValue(context) else ()
+        holds = tuple(self._robot.Eval(context)) if self._robot.HasValue(context) else ()
         task = self._task.Eval(context)
-        output.set_value(self.command_for(task, self.stock(
-            self._poses.Eval(context), holds, self._committed(task, holds))))
+        poses = self._poses.Eval(context)
+        on_slots = self._on_slots(poses)
+        committed = self._committed(task, holds)
+        # the same inputs as the last call give its command: skip rebuilding the stock
+        inputs = (task, holds, frozenset(committed), on_slots.tobytes())
+        if self._last[0] != inputs:
+            self._last = (inputs, self.command_for(task, self.stock(poses, holds, committed, on_slots)))
+        output.set_value(self._last[1])
 
     def _committed(self, task: TaskState, robot_holds) -> set[str]:
         """The fasteners in the grippers still to go on parts already placed (the person
