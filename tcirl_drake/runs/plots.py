@@ -5,8 +5,8 @@
   (eqs. 17, 22), i.e. how much the learned reward likes filling it next, and numbered in
   the order the planner would fill the grid, with the location constraint it must meet.
 - ``plot_timeline``: what each of the person's hands held (from the hand tracker) and what
-  each arm did (from planning a delivery to the handover), over simulated time, with the
-  placements marked.
+  each arm did (from setting off on a delivery to its handover; a delivery put back
+  before one is a short red mark), over simulated time, with the placements marked.
 """
 
 from __future__ import annotations
@@ -72,6 +72,25 @@ def _intervals(samples: Sequence[HandSample], hand: str):
     return out
 
 
+def delivery_bars(deliveries: Sequence[tuple[float, str, str]],
+                  handovers: Sequence[tuple[float, str, str]]) -> list[tuple[float, float | None, str, str]]:
+    """(set off, handed over or None, object, arm) for each delivery in ``deliveries``
+    ((t the arm sets off, object, arm)): its handover is the object's first in
+    ``handovers`` ((t, object, grasper)) from its setting off until the object's next
+    delivery; none when it went back to the stack in between (left held out, or fetched
+    for a prediction that failed) and was delivered again."""
+    starts: dict[str, list[float]] = {}
+    for t0, obj, _ in deliveries:
+        starts.setdefault(obj, []).append(t0)
+    bars = []
+    for t0, obj, arm in sorted(deliveries):
+        later = [t for t in starts[obj] if t > t0]
+        until = min(later) if later else float("inf")
+        taken = [t for t, o, _ in handovers if o == obj and t0 <= t < until]
+        bars.append((t0, min(taken) if taken else None, obj, arm))
+    return bars
+
+
 def plot_timeline(samples: Sequence[HandSample], placements: Sequence[Placement],
                   deliveries: Sequence[tuple[float, str, str]],
                   handovers: Sequence[tuple[float, str, str]], path: Path, title: str,
@@ -87,23 +106,21 @@ def plot_timeline(samples: Sequence[HandSample], placements: Sequence[Placement]
     for k, hand in enumerate(("left", "right")):
         for t0, t1, obj in _intervals(samples, hand):
             ax.barh(k, t1 - t0, left=t0, height=0.6, color=colours[obj.split("_")[0]], alpha=0.8)
-    taken = {obj: t for t, obj, _ in handovers}
     times = [t for t, *_ in deliveries] + [t for t, *_ in handovers] + [p.t for p in placements]
     per_char = max(times, default=1.0) / 150       # seconds a fontsize-6 character spans here
     label_end = {2: -1.0, 3: -1.0}                 # where each lane's last label ends
     shift = {2: 0.0, 3: 0.0}
-    for t0, obj, arm in sorted(deliveries):
-        t1 = taken.get(obj)
+    for t0, t1, obj, arm in delivery_bars(deliveries, handovers):
         lane = 2 if arm == "left" else 3
         if t1 is None:
-            ax.barh(lane, 1.0, left=t0, height=0.6, color="tab:red")   # never handed over
+            ax.barh(lane, 1.0, left=t0, height=0.6, color="tab:red")   # not handed over
         else:
             ax.barh(lane, t1 - t0, left=t0, height=0.6, color=colours[obj.split("_")[0]], alpha=0.8)
-            label = obj.replace("fastener_", "").replace("part_", "")
-            # A label that would run into the previous one in its lane moves up or down.
-            shift[lane] = (0.18 if shift[lane] <= 0 else -0.18) if t0 < label_end[lane] else 0.0
-            ax.text(t0 + 0.2, lane + shift[lane], label, va="center", fontsize=6)
-            label_end[lane] = t0 + 0.2 + len(label) * per_char
+        label = obj.replace("fastener_", "").replace("part_", "")
+        # A label that would run into the previous one in its lane moves up or down.
+        shift[lane] = (0.18 if shift[lane] <= 0 else -0.18) if t0 < label_end[lane] else 0.0
+        ax.text(t0 + 0.2, lane + shift[lane], label, va="center", fontsize=6)
+        label_end[lane] = t0 + 0.2 + len(label) * per_char
     for p in placements:
         ax.axvline(p.t, color="0.3", lw=0.8, ls="--")
         ax.text(p.t, len(lanes) - 0.45, str(p.location), fontsize=7, ha="center")
@@ -112,7 +129,7 @@ def plot_timeline(samples: Sequence[HandSample], placements: Sequence[Placement]
     ax.invert_yaxis()
     ax.set_xlabel("simulated time (s); dashed: a placement (location)")
     ax.set_title(title + "  (orange: part, blue: fastener; an arm's bar runs from setting off "
-                 "to the handover; red: never handed over; hatched: the person waits for the "
+                 "to the handover; red: not handed over; hatched: the person waits for the "
                  "robot)", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
