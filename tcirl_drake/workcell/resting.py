@@ -51,6 +51,9 @@ class RestingObjects:
         self._shapes = [GeometrySet(list(shapes)) for _, _, shapes in spheres[: len(objects)]]
         self._joints = [next(plant.get_joint(j) for j in plant.GetJointIndices(b.model_instance())
                              if plant.get_joint(j).child_body().index() == b.index()) for b in objects]
+        # each free joint's six velocities (angular, then translational, in the world frame:
+        # the body's spatial velocity), read from the plant's velocity vector at once
+        self._twist_indices = np.array([joint.velocity_start() + np.arange(6) for joint in self._joints])
 
     def asleep(self, plant_context) -> frozenset[str]:
         """The objects whose joints are locked."""
@@ -61,11 +64,10 @@ class RestingObjects:
         (``held``: the objects a gripper or a hand holds), in the diagram's ``root_context``."""
         plant_context = self._plant.GetMyMutableContextFromRoot(root_context)
         poses = self._plant.get_body_poses_output_port().Eval(plant_context)
-        velocities = self._plant.get_body_spatial_velocities_output_port().Eval(plant_context)
         frames = np.array([poses[b].GetAsMatrix34() for b in self._bodies])     # [k, 3, 4]
         centres = np.einsum("kij,kj->ki", frames[:, :, :3], self._local) + frames[:, :, 3]
         objects, movers = centres[: len(self._ids)], centres[len(self._ids):]
-        twists = np.array([velocities[b].get_coeffs() for b in self._bodies[: len(self._ids)]])
+        twists = self._plant.GetVelocities(plant_context)[self._twist_indices]
         speeds = np.linalg.norm(twists[:, 3:], axis=1) + \
             np.linalg.norm(twists[:, :3], axis=1) * self._object_radius
         moving = speeds >= REST_SPEED
