@@ -167,10 +167,10 @@ class PlanningModel:
                          for arm, side in ARM_SIDE.items()}
         # (arm, object id) -> the body standing for that object in that gripper
         self._carried = {(arm, o): plant.GetBodyByName(name) for (arm, o), name in carried.items()}
-        self._arm_geometries = {arm: [g for b in bodies for g in plant.GetCollisionGeometriesForBody(b)]
-                                for arm, bodies in self._arm_bodies.items()}
-        self._carried_geometries = {key: list(plant.GetCollisionGeometriesForBody(body))
-                                    for key, body in self._carried.items()}
+        # the collision geometries of every body robot_to measures, looked up once
+        self._geometries = {body.index(): list(plant.GetCollisionGeometriesForBody(body))
+                            for body in robot + list(self._carried.values())
+                            + list(self._bodies.values()) + list(self._palms.values())}
         for (arm, _), body in self._carried.items():
             self._names[body.index()] = f"what the {arm} gripper carries"
         # Paddings and filters are set as whole matrices: one call per pair would take a
@@ -206,7 +206,7 @@ class PlanningModel:
     def _free_body_q(X: RigidTransform) -> np.ndarray:
         """A free body's 7 positions for pose X: its quaternion (w, x, y, z), then where it is
         (the plant's layout; derived here, not set and read back, as ``observe`` does it for
-        every object every 20 ms while an arm moves)."""
+        each object that moved, every 20 ms while an arm moves)."""
         return np.concatenate([X.rotation().ToQuaternion().wxyz(), X.translation()])
 
     def observe(self, body_poses) -> frozenset[str]:
@@ -338,11 +338,12 @@ class PlanningModel:
             full[self._hand_q[side]] = palm - self._palm_at_zero[side]
         plant.SetPositions(self._context, full)
         query = plant.get_geometry_query_input_port().Eval(self._context)
-        robot = [g for arm, o in zip(ARM_SIDE, held) for g in self._arm_geometries[arm] + (
-            self._carried_geometries[(arm, o)] if o else [])]
+        robot = [g for arm, o in zip(ARM_SIDE, held)
+                 for body in self._arm_bodies[arm] + ([self._carried[(arm, o)]] if o else [])
+                 for g in self._geometries[body.index()]]
         best = Clearance(math.inf)
         for what, body in targets:
-            for b in plant.GetCollisionGeometriesForBody(body):
+            for b in self._geometries[body.index()]:
                 for a in robot:
                     signed = query.ComputeSignedDistancePairClosestPoints(a, b).distance
                     if signed < best.signed:
