@@ -70,7 +70,8 @@ class TcirlPolicy(LeafSystem):
         self._items = [StockItem(scene.objects[o], tuple(scene.slots[o])) for o in self._ids]
         self._memo: dict = {}
         self._last: tuple = ((), None)   # the last call's inputs and command (a pure cache)
-        self._promised: dict = {}   # (placed, parts, tools) -> the ``ahead`` given for it
+        # (placed, parts) -> (tools, the ``ahead`` given for that state)
+        self._promised: dict = {}
         self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
         self._poses = self.DeclareAbstractInputPort("body_poses",
                                                     AbstractValue.Make([RigidTransform()]))
@@ -111,8 +112,19 @@ class TcirlPolicy(LeafSystem):
         return [Observation(k, kind(parts.get(k)), kind(tools.get(k)), hands.get(k))
                 for k in task.placed]
 
+    def _promise_for(self, task: TaskState) -> Assistance | None:
+        """The ``ahead`` given for ``task``'s state, if the person has placed what was
+        offered. A fastener not seen in its cell yet (now or when it was promised) does
+        not break the promise: the person sets a part down before taking its fastener,
+        and the estimator counts the placement from the part."""
+        tools, ahead = self._promised.get((task.placed, task.parts), ((), None))
+        if ahead is None or any(None not in (seen, promised) and seen != promised
+                                for (_, seen), (_, promised) in zip(task.tools, tools)):
+            return None
+        return ahead
+
     def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
-        promised = self._promised.get((task.placed, task.parts, task.tools))
+        promised = self._promise_for(task)
         used = {o for _, o in task.parts} | {o for _, o in task.tools}
         if promised is not None and used.isdisjoint({promised.part.object_id,
                                                     promised.tool.object_id}):
@@ -127,13 +139,12 @@ class TcirlPolicy(LeafSystem):
                         tools=task.tools + ((outcome.location, offered[1]),),
                         hands=task.hands + ((outcome.location, outcome.part.hand,
                                              outcome.tool.hand),))
-        key = (after.placed, after.parts, after.tools)
-        ahead = self._promised.get(key)
+        ahead = self._promise_for(after)
         if ahead is None or ahead.part.object_id not in stock or ahead.tool.object_id not in stock:
             _, ahead = self._decide(after, Stock([i for i in stock if i.id not in offered]))
             if not isinstance(ahead, Assistance):
                 return PolicyCommand(task.placed, prediction, outcome)
-            self._promised[key] = ahead
+            self._promised[after.placed, after.parts] = (after.tools, ahead)
         return PolicyCommand(task.placed, prediction, outcome, ahead)
 
     def _decide(self, task: TaskState, stock: Stock):
