@@ -577,6 +577,45 @@ def test_the_controller_alone_drives_the_moving_arm_and_names_what_each_gripper_
     assert moved == {("left", "right").index(arm) for arm in grasped.values()}
 
 
+def test_an_arm_does_not_close_on_an_object_moved_off_its_slot_since_the_plan(station):
+    """The controller alone, asked for the step for cell 11; once both arms have set off,
+    the part is slid 5 cm along the desk (someone took it and set it down). Its arm reaches
+    the slot and does not close: ``grasp`` never names the part, the miss is noted with how
+    far the part lay from between the fingers, and the arms put back what they hold and go
+    home holding nothing."""
+    from pydrake.math import RigidTransform
+    from tcirl_drake.learning.assistance import Assistance
+    from tcirl_drake.systems.policy import PolicyCommand
+    controller, simulator, context, stock = _controller_alone(station)
+    delivery = _delivery_of(stock)
+    part, tool = "part_blue_square_1", "fastener_square_1"
+    command = controller.GetInputPort("command")
+    command.FixValue(context, PolicyCommand((), 11, Assistance(
+        11, delivery(part, "right"), delivery(tool, "left"))))
+    plant = station.plant
+    poses = list(controller.GetInputPort("body_poses").Eval(context))
+    body = plant.get_body(plant.GetBodyIndices(plant.GetModelInstanceByName(part))[0])
+    moved = RigidTransform(poses[body.index()].rotation(),
+                           poses[body.index()].translation() + [0.0, 0.05, 0.0])
+    named, t, s = set(), 0.0, None
+    while t < 40.0:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        if t == 0.2:
+            poses[body.index()] = moved
+            controller.GetInputPort("body_poses").FixValue(context, poses)
+        named |= set(controller.GetOutputPort("grasp").Eval(context))
+        if s.notes.missed:
+            command.FixValue(context, PolicyCommand((), None))    # the policy now waits
+            if not s.returning and all(lane.done for lane in s.lanes):
+                break
+    assert part not in named
+    assert [(object_id, arm) for _, object_id, arm, _ in s.notes.missed] == [(part, "right")]
+    assert abs(s.notes.missed[0][3] - 0.05) < 0.03
+    assert s.held == (None, None) and all(lane.done for lane in s.lanes)
+
+
 def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(station):
     """The controller alone in a Simulator, its inputs fixed: it delivers the step for
     cell 11 (the person taking each object as it is held out), fetches the step after

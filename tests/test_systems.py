@@ -378,7 +378,8 @@ def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_pr
         scene, paper_extended):
     """``ahead`` (what the arms fetch while the person assembles) is the assistance the
     policy gives once the person has placed the offered part and fastener at the predicted
-    cell, with the objects fetched ahead in the robot's grippers (still the robot's)."""
+    cell, with the objects fetched ahead in the robot's grippers (still the robot's), from
+    the moment the part is seen in its cell."""
     policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES)
     context = policy.CreateDefaultContext()
     policy.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
@@ -402,6 +403,12 @@ def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_pr
     # ... and still is once the person has taken the part fetched ahead from the gripper
     # (it is then neither on its slot nor the robot's) before the placement is seen
     policy.GetInputPort("robot_grasp").FixValue(context, (None, ahead.tool.object_id))
+    assert policy.GetOutputPort("command").Eval(context).outcome == ahead
+    # ... and while the estimator has seen the part in its cell but not yet its fastener
+    # (the person sets a part down before putting its fastener on)
+    policy.GetInputPort("task_state").FixValue(context, TaskState(
+        (11, 10, step.location), parts=((step.location, step.part.object_id),),
+        tools=((step.location, None),), hands=((step.location, step.part.hand, None),)))
     assert policy.GetOutputPort("command").Eval(context).outcome == ahead
 
 

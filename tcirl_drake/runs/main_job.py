@@ -219,7 +219,8 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
 def arm_paths_text(notes, waits=(), aheads=(), stops=(), declines=()) -> str:
     """What the path check did in words (moves re-routed, and any it could not clear), how
     long the arms held moves back to keep apart, the steps fetched ahead, the stops for
-    what the person held, and the objects held out that the person did not take."""
+    what the person held, the objects held out that the person did not take, and the
+    grasps given up because the object had moved since the plan."""
     from tcirl_drake.systems.planning_model import MIN_CLEARANCE
     held = sum(1 for *_, ok in aheads if ok)
     text = (f"arm paths: {len(notes.detours)} moves re-routed to keep "
@@ -230,6 +231,10 @@ def arm_paths_text(notes, waits=(), aheads=(), stops=(), declines=()) -> str:
             f"{sum(w for *_, w in stops):.1f} s in all for the person's hands and what they held; "
             f"{len(declines)} objects held out and not taken, put back"
             + "".join(f" ({object_id} at {t:.1f} s)" for t, object_id in declines))
+    for t, object_id, arm, offset in notes.missed:
+        text += (f"; at {t:.1f} s {object_id} was not between the {arm} gripper's fingers "
+                 f"({offset * 1e3:.0f} mm from them: moved since the plan), the arms put "
+                 "back what they held and planned afresh")
     for t, arm, doing, near, distance, start, end in notes.tight:
         text += (f"; at {t:.1f} s the {arm} arm {doing} from {_xyz(start)} to {_xyz(end)} m "
                  f"passes {distance * 1e3:.0f} mm from {near} (no clear way found)")

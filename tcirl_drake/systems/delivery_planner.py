@@ -267,6 +267,8 @@ class PlanNotes(Immutable):
     detours: tuple[PathNote, ...] = ()
     tight: tuple[PathNote, ...] = ()
     steps: tuple[tuple[float, int, str], ...] = ()        # (t, location, how it goes)
+    # (t, object, arm, m from between the fingers): not where the plan had it at its grasp
+    missed: tuple[tuple[float, str, str, float], ...] = ()
 
     def __add__(self, other: "PlanNotes") -> "PlanNotes":
         return PlanNotes(*(getattr(self, f) + getattr(other, f) for f in self.__dataclass_fields__))

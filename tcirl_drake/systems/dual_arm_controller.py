@@ -51,8 +51,12 @@ is the same (location, kinds and hands), the delivery under way is that assistan
 otherwise the arms put back what they fetched ahead and deliver what the policy now says.
 Each is kept in ``aheads``.
 
-What the planning noted (deliveries skipped, made, objects put back, moves re-routed or
-not cleared) is added up in the state and read with ``notes(context)``; for each
+An arm at a grasp closes only on an object that lies between its fingers (GRASP_REACH,
+GRASP_DEPTH, from ``body_poses``); one taken or moved since the plan is noted
+(``PlanNotes.missed``), and the arms put back what they hold and plan afresh.
+
+What the planning noted (deliveries skipped, made, objects put back, grasps missed,
+moves re-routed or not cleared) is added up in the state and read with ``notes(context)``; for each
 assistance planned, each lane's time at the speed limits (nothing waited for) with
 ``fastest(context)``: the robot's share of the step's lower bound.
 """
@@ -74,7 +78,7 @@ from tcirl_drake.systems.delivery_planner import (ARMS, FINGERS_CLOSED, FINGERS_
                                                   PlanNotes, Planned, Step, last_back)
 from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.planning_model import MIN_CLEARANCE
-from tcirl_drake.systems.policy import PolicyCommand
+from tcirl_drake.systems.policy import ON_SLOT_M, PolicyCommand
 from tcirl_drake.systems.safety_monitor import NEAR_HAND, NEAR_HAND_SPEED
 
 # After the tracker sees the person holding the object, the gripper keeps it this long so
@@ -101,6 +105,15 @@ PALM_STILL = 0.01                # m: a palm that stays this close to where it w
 # it goes, and the PD's lag behind the reference is inside it.
 STOP_DISTANCE = 0.03             # m
 STOP_AHEAD = 0.1                 # s
+# A gripper closes on an object only if it lies between the fingers: its origin within
+# GRASP_REACH of the TCP's vertical line and below the TCP by at most GRASP_DEPTH (the
+# fingertips' reach). Otherwise someone has taken or moved it since the plan, and the
+# arms put back what they hold and plan afresh (welded from farther, it would be pulled
+# across the workcell: a part the person had placed, taken back out of its cell). An
+# object the policy counts as on its slot (within ON_SLOT_M) passes, with the few mm
+# by which IK's grasp pose misses the slot's centre.
+GRASP_REACH = ON_SLOT_M + 0.005  # m
+GRASP_DEPTH = 0.035              # m
 
 
 @dataclass(frozen=True)
@@ -671,18 +684,39 @@ class DualArmController(LeafSystem):
     def _advance(self, s: ControllerState, t: float, context) -> ControllerState:
         s = self._let_go(s, t, context)
         holds = tuple(self._human.Eval(context)) if s.part is not None else ()
+        poses = self._poses.Eval(context) if context is not None and self._poses.HasValue(context) \
+            else None
         while True:        # until neither lane can go on (an "after" may free the other)
             before = tuple(lane.index for lane in s.lanes) + \
                 tuple(lane.motion is not None for lane in s.lanes)
             for k in range(2):
-                s = self._advance_lane(s, k, t, holds)
-            if before == tuple(lane.index for lane in s.lanes) + \
+                s = self._advance_lane(s, k, t, holds, poses)
+            missed = [(t, lane.step.object_id, arm, offset) for arm, lane in zip(ARMS, s.lanes)
+                      if lane.step is not None and lane.step.kind == "grasp"
+                      and (offset := self._off_fingers(lane.step, poses)) is not None]
+            if missed and not s.returning:
+                s = self._abort(s, t, self._observe(context))
+                s = replace(s, notes=s.notes + PlanNotes(missed=tuple(missed)))
+            elif before == tuple(lane.index for lane in s.lanes) + \
                     tuple(lane.motion is not None for lane in s.lanes):
                 return s
 
-    def _advance_lane(self, s: ControllerState, k: int, t: float, holds=()) -> ControllerState:
+    def _off_fingers(self, step: Step, poses) -> float | None:
+        """How far the object of the grasp ``step`` lies from between the fingers of the
+        arm at the step's pose (m; None: it is there, or its pose is not known)."""
+        if poses is None or self._clearance is None:
+            return None
+        tcp = self._planner.tcp_pose(step.q, step.arm).translation()
+        off = self._clearance.position(poses, step.object_id) - tcp
+        if np.hypot(off[0], off[1]) <= GRASP_REACH and -GRASP_DEPTH <= off[2] <= 0.0:
+            return None
+        return float(np.linalg.norm(off))
+
+    def _advance_lane(self, s: ControllerState, k: int, t: float, holds=(),
+                      poses=None) -> ControllerState:
         """Arm k's lane as far as it can go at t; ``holds``: what the tracker sees in the
-        person's hands."""
+        person's hands; ``poses``: the station's body poses (a grasp waits for an object
+        that is not between the fingers: ``_advance`` aborts)."""
         arm = ARMS[k]
         while not s.lanes[k].done:
             lane = s.lanes[k]
@@ -721,6 +755,8 @@ class DualArmController(LeafSystem):
                 s = replace(s, q=q)
                 lane = replace(lane, motion=None, index=lane.index + 1)
             elif step.kind == "grasp":
+                if self._off_fingers(step, poses) is not None:
+                    return s
                 s = replace(s, held=_with(s.held, k, step.object_id),
                             fingers=_with(s.fingers, k, step.fingers))
                 lane = replace(lane, index=lane.index + 1)

@@ -224,6 +224,10 @@ class PlanningModel:
             self._palm_seen[side] = body_poses[index].translation()
         return frozenset(self._object_ids[k] for k in np.nonzero(frames[:, 2, 3] > LIFTED_M)[0])
 
+    def position(self, body_poses, object_id: str) -> np.ndarray:
+        """Where the station's ``body_poses`` have the object (its origin, m)."""
+        return body_poses[self._station_bodies[object_id]].translation()
+
     def full_q(self, q: np.ndarray, without: frozenset[str] | set[str] = frozenset(),
                objects: bool = True) -> np.ndarray:
         """The checker's q: the YuMi at ``q`` (its 18 positions), the objects as seen
