@@ -616,6 +616,57 @@ def test_an_arm_does_not_close_on_an_object_moved_off_its_slot_since_the_plan(st
     assert s.held == (None, None) and all(lane.done for lane in s.lanes)
 
 
+def test_an_arm_holds_an_object_out_only_once_the_hand_that_takes_it_is_back_at_rest(station):
+    """The controller alone, asked for the step for cell 11 (the part to the right hand,
+    the fastener to the left). The person's right palm stands 12 cm from where it rests,
+    over the grid: the fastener is held out (the left hand takes it), the part waits at
+    its staging pose short of the handover pose. Once the palm is back where it rests,
+    the part is held out."""
+    from pydrake.math import RigidTransform
+    from tcirl_drake.learning.assistance import Assistance
+    from tcirl_drake.systems.delivery_planner import STAGE_X
+    from tcirl_drake.systems.policy import PolicyCommand
+    controller, simulator, context, stock = _controller_alone(station)
+    delivery = _delivery_of(stock)
+    part, tool = "part_blue_square_1", "fastener_square_1"
+    controller.GetInputPort("command").FixValue(context, PolicyCommand((), 11, Assistance(
+        11, delivery(part, "right"), delivery(tool, "left"))))
+    poses = list(controller.GetInputPort("body_poses").Eval(context))
+    palm = station.plant.GetBodyByName("right_hand").index()
+    rest = poses[palm]
+    poses[palm] = RigidTransform(rest.rotation(), rest.translation() + [-0.12, -0.05, 0.0])
+    controller.GetInputPort("body_poses").FixValue(context, poses)
+
+    def offered():
+        s = context.get_abstract_state(0).get_value()
+        return {o.object_id for o in s.offers if o is not None}, s
+    t = 0.0
+    while t < 20.0 and tool not in offered()[0]:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+    # the left hand takes the fastener (up on the person's side, out of the arms' way)
+    controller.GetInputPort("human_holds").FixValue(context, (tool, None))
+    body = station.plant.GetBodyIndices(station.plant.GetModelInstanceByName(tool))[0]
+    poses[body] = RigidTransform([1.2, 0.3, 1.0])
+    controller.GetInputPort("body_poses").FixValue(context, poses)
+    t += 4.0
+    simulator.AdvanceTo(t)                       # the part's arm has long been at its staging pose
+    held_out, s = offered()
+    assert not held_out and s.held.count(part) == 1
+    k = ("left", "right").index(next(a for _, o, a, _ in s.notes.plans if o == part))
+    lane = s.lanes[k]
+    assert lane.motion is None and lane.steps[lane.index + 1].kind == "offer"
+    tcp = controller.planner.tcp_pose(s.q, ("left", "right")[k]).translation()
+    assert abs(tcp[0] - STAGE_X) < 0.01
+    poses[palm] = rest                           # the hand is back
+    controller.GetInputPort("body_poses").FixValue(context, poses)
+    back = t
+    while t < back + 3.0 and part not in offered()[0]:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+    assert part in offered()[0]
+
+
 def test_what_was_fetched_ahead_for_a_refuted_prediction_goes_back_to_its_slots(station):
     """The controller alone in a Simulator, its inputs fixed: it delivers the step for
     cell 11 (the person taking each object as it is held out), fetches the step after
@@ -858,8 +909,8 @@ def test_what_the_person_leaves_held_out_goes_back_and_the_arms_make_room_at_the
     to the stack), DECLINED_AFTER_S after an object is held out the arms put back what they
     hold, on its slot, and go home tucked back, clear of the stack; nothing is fetched
     again for that state until the person has held something (of their own) and put it
-    down, and the next placement is served. With a palm moving (the person busy with
-    something else), the objects stay held out."""
+    down, and the next placement is served. With a palm moving once an object is held out
+    (the person busy with something else), the objects stay held out."""
     from tcirl_drake.learning.assistance import Assistance
     from tcirl_drake.systems.dual_arm_controller import DECLINED_AFTER_S
     from tcirl_drake.systems.policy import PolicyCommand
@@ -877,7 +928,7 @@ def test_what_the_person_leaves_held_out_goes_back_and_the_arms_make_room_at_the
         if held_out_at is None and any(s.offers):
             held_out_at = t
         poses = list(still)
-        if person_busy:          # the right palm going to and fro, 5 cm each way
+        if person_busy and held_out_at is not None:   # the right palm to and fro, 5 cm
             poses[palm] = RigidTransform(still[palm].translation() + [0, 0.05 * np.sin(3 * t), 0])
         controller.GetInputPort("body_poses").FixValue(context, poses)
         if s.declines and all(lane.done for lane in s.lanes) or \

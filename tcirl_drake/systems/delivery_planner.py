@@ -164,6 +164,7 @@ class Step(Immutable):
     starts: str = ""               # the object whose delivery begins with this step
     via: tuple = ()                # move: waypoints to pass through on the way to q
     until: int = 0                 # after: how many of its steps the other lane has done
+    hand: str = ""                 # offer: the person's hand that takes the object
     line: bool = False             # move: on the vertical line over the object; a run of
                                    # them is one smooth motion (see ``smoothed``)
 
@@ -731,7 +732,7 @@ class DeliveryPlanner:
         path_away = [Step("move", arm, p, line=True) for p in reach[-2::-1] + keep([stage])] + \
             [Step("move", arm, ready if ready is not None else q)]
         return path_down + [Step("grasp", arm, at, what, FINGERS_HOLD, back=back)] + path_up + [
-                Step("offer", arm, handover, what, FINGERS_HOLD, back=back),
+                Step("offer", arm, handover, what, FINGERS_HOLD, back=back, hand=delivery.hand),
                 Step("wait_released", arm, handover, what)] + path_away
 
     def _reach_line(self, arm: str, handover: np.ndarray, target, clear):

@@ -38,7 +38,9 @@ The next step is planned once the person's placement for the step under way is s
 both of its objects are off the stack, queued behind what each lane still has to do: the
 arm that has handed its part over sets off while the other still holds the fastener out.
 It brings the next part as far as its staging pose and goes into the handover pose once
-the person has let go of that fastener (``_in_the_way_of_assembling``).
+the person has let go of that fastener (``_in_the_way_of_assembling``). Any arm goes from
+its staging pose into the handover pose for an empty hand only once that hand is back at
+rest (``_hand_not_ready``, from ``hand_rests``).
 
 Fetching ahead (``fetch_ahead``): once both objects of a step are off the stack, the arms
 fetch the command's ``ahead`` assistance (the step after, if the person places as
@@ -97,6 +99,8 @@ ARMS_RETRY = 0.1                 # s between checks of a held-back move while th
 # that step to the person.
 DECLINED_AFTER_S = 1.5
 PALM_STILL = 0.01                # m: a palm that stays this close to where it was stands still
+HAND_SETTLED_S = 0.1             # s: a palm still this long has come to rest (see _hand_not_ready)
+HAND_AT_REST = 0.03              # m: a palm this close to where it rests is back there
 # Speed and separation monitoring (after ISO/TS 15066): both motions stop while, STOP_AHEAD
 # seconds from now at the speed they go, an arm (or what it carries) would be within
 # STOP_DISTANCE of a palm or an object the person holds and closer than now; they go on when the
@@ -170,6 +174,7 @@ class ControllerState(Immutable):
     stopped: tuple[float, str] | None = None   # (since, the object) a protective stop under way
     stops: tuple[tuple[float, str, float], ...] = ()   # (t, the object the person held, s)
     palms_still: tuple = ()          # (the palms' positions, since when they stood there)
+    palm_still: tuple = ()           # each palm's (position, since when it stood there)
     # the placed-state whose objects were not taken, and whether the person has held
     # something since (once they have let go of it again, they may want them now)
     declined: tuple[tuple[int, ...], bool] | None = None
@@ -194,8 +199,13 @@ def _with(pair: tuple, k: int, value) -> tuple:
 
 class DualArmController(LeafSystem):
     def __init__(self, station_plant: MultibodyPlant, delivery_planner: DeliveryPlanner,
-                 rate_hz: float = 50.0, fetch_ahead: bool = False):
+                 rate_hz: float = 50.0, fetch_ahead: bool = False, hand_rests=None):
+        """``hand_rests``: where each of the person's palms rests (hand -> position): an
+        arm goes into a handover pose only once the hand that takes the object is back
+        there (None: once it stands still)."""
         super().__init__()
+        self._hand_rests = None if hand_rests is None else [
+            np.asarray(hand_rests[hand], float) for hand in ("left", "right")]
         self._fetch_ahead = fetch_ahead
         self.delivery_planner = delivery_planner
         planner = self._planner = delivery_planner.planner
@@ -455,11 +465,15 @@ class DualArmController(LeafSystem):
             replace(s, rate=0.0 if s.stopped is not None else rate))
 
     def _watch_palms(self, s: ControllerState, t: float, context) -> ControllerState:
-        """Since when the person's palms have stood still (within PALM_STILL)."""
+        """Since when the person's palms have stood still (within PALM_STILL): both, and
+        each."""
         if not self._poses.HasValue(context):
             return s
         poses = self._poses.Eval(context)
         palms = np.array([poses[h].translation() for h in self._hand_bodies])
+        s = replace(s, palm_still=tuple(
+            seen if seen and np.linalg.norm(palm - seen[0]) < PALM_STILL else (palm, t)
+            for palm, seen in zip(palms, s.palm_still or ((), ()))))
         if s.palms_still and float(np.max(np.linalg.norm(palms - s.palms_still[0], axis=1))) < PALM_STILL:
             return s
         return replace(s, palms_still=(palms, t))
@@ -732,7 +746,8 @@ class DualArmController(LeafSystem):
                     if lane.retry and (t < lane.retry[0] or (
                             other.motion is None and lane.retry[1] == situation)):
                         return s          # refused, and nothing has changed since
-                    if self._in_the_way_of_assembling(s, lane, holds):
+                    if self._in_the_way_of_assembling(s, lane, holds) or \
+                            self._hand_not_ready(s, lane, t, holds):
                         return s
                     motion = self._motion(s.q, k, step)
                     if not self._apart(s, k, motion, step):
@@ -787,6 +802,27 @@ class DualArmController(LeafSystem):
         if following is None or following.kind != "offer" or following.object_id != s.part:
             return False
         return any(o is not None and o not in (s.part, s.tool) for o in holds + s.held)
+
+    def _hand_not_ready(self, s: ControllerState, lane: Lane, t: float, holds) -> bool:
+        """The lane's next move takes an object into its handover pose while the hand that
+        is to take it, empty, is not back at rest (within HAND_AT_REST of where it rests,
+        still for HAND_SETTLED_S). The arm waits where it is, at the staging pose: with the
+        step fetched ahead, the hand, going home from a cell next to the handover pose,
+        paused over the cell while the other hand went home, then went through the forearm
+        (a Table III run: 10 mm into it). A hand holding something places it first and
+        looks for the arms before it does; waiting for it at the staging pose, the arm
+        stood in its way and each waited for the other."""
+        following = lane.steps[lane.index + 1] if lane.index + 1 < len(lane.steps) else None
+        if following is None or following.kind != "offer" or not following.hand or \
+                not s.palm_still:
+            return False
+        k = ("left", "right").index(following.hand)
+        if len(holds) == 2 and holds[k] is not None:
+            return False
+        palm, since = s.palm_still[k]
+        away = self._hand_rests is not None and \
+            float(np.linalg.norm(palm - self._hand_rests[k])) > HAND_AT_REST
+        return away or t - since < HAND_SETTLED_S
 
     def _tuck_other(self, s: ControllerState, k: int) -> ControllerState:
         """Arm k's move is held back by the other arm, which stands where it is, empty, and

@@ -25,7 +25,8 @@ from tcirl_drake.learning.scripted import same_shape_tool
 from tcirl_drake.workcell.resting import CHECK_PERIOD, RestingObjects
 from tcirl_drake.workcell.scenario import HumanConfig, Scenario
 from tcirl_drake.workcell.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE, Station,
-                                 build_station, grasp_offset, resting_height)
+                                 build_station, grasp_offset, hand_origins, hand_rests,
+                                 resting_height)
 from tcirl_drake.systems.arm_planner import ArmPlanner
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator
 from tcirl_drake.systems.delivery_planner import DeliveryPlanner, both_arms_at_once
@@ -109,7 +110,7 @@ def delivery_controller(station: Station, seed: int, fetch_ahead: bool = False) 
     planner = ArmPlanner(YUMI_POSE, seed=seed, model=model)
     return DualArmController(station.plant, DeliveryPlanner(
         planner, {item.id: GRASP_TCP_HEIGHT for item in station.stock}, clearance=model),
-        fetch_ahead=fetch_ahead)
+        fetch_ahead=fetch_ahead, hand_rests=hand_rests(station.plant))
 
 
 def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *,
@@ -189,16 +190,6 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         workcell.resting = RestingObjects(station.plant, station.scene_graph,
                                           SceneIndex.of(station.plant, station.stock))
     return workcell
-
-
-def hand_origins(plant) -> dict[str, np.ndarray]:
-    """Where each hand is with its slides at zero (the person's model defines it)."""
-    context = plant.CreateDefaultContext()
-    for hand in HANDS:
-        for axis in ("x", "y", "z"):
-            plant.GetJointByName(f"{hand}_hand_{axis}").set_translation(context, 0.0)
-    return {hand: plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(f"{hand}_hand")).translation()
-            for hand in HANDS}
 
 
 def _check_hand_actuators(station: Station) -> None:

@@ -202,6 +202,24 @@ def _set_default_poses(plant: MultibodyPlant) -> None:
             plant.GetJointByName(f"{side}_hand_{axis}").set_default_translation(value)
 
 
+def hand_origins(plant) -> dict[str, np.ndarray]:
+    """Where each of the person's palms is with its slides at zero (the person's model
+    defines it)."""
+    context = plant.CreateDefaultContext()
+    for hand in ("left", "right"):
+        for axis in ("x", "y", "z"):
+            plant.GetJointByName(f"{hand}_hand_{axis}").set_translation(context, 0.0)
+    return {hand: plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(f"{hand}_hand")).translation()
+            for hand in ("left", "right")}
+
+
+def hand_rests(plant) -> dict[str, np.ndarray]:
+    """Where each of the person's palms rests between placements, and waits for an object
+    held out: its slides at HAND_HOME."""
+    home = np.array([HAND_HOME[axis] for axis in ("x", "y", "z")])
+    return {hand: origin + home for hand, origin in hand_origins(plant).items()}
+
+
 def default_desired_state(plant: MultibodyPlant, model) -> np.ndarray:
     """The desired state [q; v] of a model instance's PD-controlled actuators (in actuator
     order) that holds it at its default positions."""
