@@ -201,8 +201,8 @@ class DualArmController(LeafSystem):
     def __init__(self, station_plant: MultibodyPlant, delivery_planner: DeliveryPlanner,
                  rate_hz: float = 50.0, fetch_ahead: bool = False, hand_rests=None):
         """``hand_rests``: where each of the person's palms rests (hand -> position): an
-        arm goes into a handover pose only once the hand that takes the object is back
-        there (None: once it stands still)."""
+        arm goes into a handover pose for an empty hand only once that hand is back there
+        (None: once it stands still)."""
         super().__init__()
         self._hand_rests = None if hand_rests is None else [
             np.asarray(hand_rests[hand], float) for hand in ("left", "right")]
