@@ -389,6 +389,14 @@ def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_pr
     assert command.expected == (11, 10, step.location) and ahead.location != step.location
     assert {ahead.part.object_id, ahead.tool.object_id}.isdisjoint(
         {step.part.object_id, step.tool.object_id})
+    # the person takes the step's fastener first, with the part still in a gripper and the
+    # objects fetched ahead in the other: for that moment the step's fastener is off the
+    # stock, and the step is offered with another fastener and another step after it ...
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={
+        step.tool.object_id: (0.35, -0.15, 0.25), step.part.object_id: (0.3, 0.1, 0.3)}))
+    policy.GetInputPort("robot_grasp").FixValue(context, (step.part.object_id, ahead.part.object_id))
+    meanwhile = policy.GetOutputPort("command").Eval(context)
+    assert meanwhile.outcome.tool.object_id != step.tool.object_id and meanwhile.ahead != ahead
     cell = PLACEMENT.cell_centre(GRID, step.location)
     placed = {step.part.object_id: (cell[0], cell[1], REST),
               step.tool.object_id: (cell[0], cell[1], REST + 0.02),

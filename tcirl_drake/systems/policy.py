@@ -70,7 +70,10 @@ class TcirlPolicy(LeafSystem):
         self._items = [StockItem(scene.objects[o], tuple(scene.slots[o])) for o in self._ids]
         self._memo: dict = {}
         self._last: tuple = ((), None)   # the last call's inputs and command (a pure cache)
-        # (placed, parts) -> (tools, the ``ahead`` given for that state)
+        # (placed, parts) -> ((tools, the ``ahead`` given for that state), ...), first given
+        # first: the step under way may be offered with another fastener for a while (its
+        # own is in the person's hand, off the stock), and what the arms fetched ahead is
+        # what was given for the fastener the person then puts on
         self._promised: dict = {}
         self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
         self._poses = self.DeclareAbstractInputPort("body_poses",
@@ -112,19 +115,32 @@ class TcirlPolicy(LeafSystem):
         return [Observation(k, kind(parts.get(k)), kind(tools.get(k)), hands.get(k))
                 for k in task.placed]
 
-    def _promise_for(self, task: TaskState) -> Assistance | None:
-        """The ``ahead`` given for ``task``'s state, if the person has placed what was
-        offered. A fastener not seen in its cell yet (now or when it was promised) does
-        not break the promise: the person sets a part down before taking its fastener,
-        and the estimator counts the placement from the part."""
-        tools, ahead = self._promised.get((task.placed, task.parts), ((), None))
-        if ahead is None or any(None not in (seen, promised) and seen != promised
-                                for (_, seen), (_, promised) in zip(task.tools, tools)):
-            return None
-        return ahead
+    def _promise_for(self, task: TaskState) -> tuple[int, Assistance] | None:
+        """(which of the promises for ``task``'s placed cells and parts, the ``ahead``
+        given) for the first one given whose fasteners are the ones seen. A fastener not
+        seen in its cell yet (now or when it was promised) does not break a promise: the
+        person sets a part down before taking its fastener, and the estimator counts the
+        placement from the part."""
+        for k, (tools, ahead) in enumerate(self._promised.get((task.placed, task.parts), ())):
+            if all(None in (seen, promised) or seen == promised
+                   for (_, seen), (_, promised) in zip(task.tools, tools)):
+                return k, ahead
+        return None
+
+    def _promise(self, task: TaskState, k: int | None, ahead: Assistance) -> None:
+        """Keep ``ahead`` as the promise for ``task``'s state: in place of promise k (whose
+        objects left the stock), or after those given before."""
+        key = (task.placed, task.parts)
+        promises = list(self._promised.get(key, ()))
+        if k is None:
+            promises.append((task.tools, ahead))
+        else:
+            promises[k] = (task.tools, ahead)
+        self._promised[key] = tuple(promises)
 
     def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
-        promised = self._promise_for(task)
+        found = self._promise_for(task)
+        promised = found[1] if found is not None else None
         used = {o for _, o in task.parts} | {o for _, o in task.tools}
         if promised is not None and used.isdisjoint({promised.part.object_id,
                                                     promised.tool.object_id}):
@@ -139,12 +155,13 @@ class TcirlPolicy(LeafSystem):
                         tools=task.tools + ((outcome.location, offered[1]),),
                         hands=task.hands + ((outcome.location, outcome.part.hand,
                                              outcome.tool.hand),))
-        ahead = self._promise_for(after)
+        found = self._promise_for(after)
+        k, ahead = found if found is not None else (None, None)
         if ahead is None or ahead.part.object_id not in stock or ahead.tool.object_id not in stock:
             _, ahead = self._decide(after, Stock([i for i in stock if i.id not in offered]))
             if not isinstance(ahead, Assistance):
                 return PolicyCommand(task.placed, prediction, outcome)
-            self._promised[after.placed, after.parts] = (after.tools, ahead)
+            self._promise(after, k, ahead)
         return PolicyCommand(task.placed, prediction, outcome, ahead)
 
     def _decide(self, task: TaskState, stock: Stock):
