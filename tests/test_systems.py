@@ -379,14 +379,20 @@ def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_pr
     """``ahead`` (what the arms fetch while the person assembles) is the assistance the
     policy gives once the person has placed the offered part and fastener at the predicted
     cell, with the objects fetched ahead in the robot's grippers (still the robot's), from
-    the moment the part is seen in its cell."""
+    the moment the part is seen in its cell. What was given ahead is the policy's state,
+    kept by its periodic update."""
     policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES)
     context = policy.CreateDefaultContext()
+    simulator = Simulator(policy, context)
+
+    def command():
+        simulator.AdvanceTo(context.get_time() + 0.02)    # one update: what it gives is kept
+        return policy.GetOutputPort("command").Eval(context)
     policy.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
     policy.GetInputPort("body_poses").FixValue(context, _poses(scene))
-    command = policy.GetOutputPort("command").Eval(context)
-    step, ahead = command.outcome, command.ahead
-    assert command.expected == (11, 10, step.location) and ahead.location != step.location
+    first = command()
+    step, ahead = first.outcome, first.ahead
+    assert first.expected == (11, 10, step.location) and ahead.location != step.location
     assert {ahead.part.object_id, ahead.tool.object_id}.isdisjoint(
         {step.part.object_id, step.tool.object_id})
     # the person takes the step's fastener first, with the part still in a gripper and the
@@ -395,7 +401,7 @@ def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_pr
     policy.GetInputPort("body_poses").FixValue(context, _poses(scene, moved={
         step.tool.object_id: (0.35, -0.15, 0.25), step.part.object_id: (0.3, 0.1, 0.3)}))
     policy.GetInputPort("robot_grasp").FixValue(context, (step.part.object_id, ahead.part.object_id))
-    meanwhile = policy.GetOutputPort("command").Eval(context)
+    meanwhile = command()
     assert meanwhile.outcome.tool.object_id != step.tool.object_id and meanwhile.ahead != ahead
     cell = PLACEMENT.cell_centre(GRID, step.location)
     placed = {step.part.object_id: (cell[0], cell[1], REST),
@@ -407,17 +413,17 @@ def test_the_step_after_is_what_the_policy_asks_for_once_the_person_placed_as_pr
         (11, 10, step.location), parts=((step.location, step.part.object_id),),
         tools=((step.location, step.tool.object_id),),
         hands=((step.location, step.part.hand, step.tool.hand),)))
-    assert policy.GetOutputPort("command").Eval(context).outcome == ahead
+    assert command().outcome == ahead
     # ... and still is once the person has taken the part fetched ahead from the gripper
     # (it is then neither on its slot nor the robot's) before the placement is seen
     policy.GetInputPort("robot_grasp").FixValue(context, (None, ahead.tool.object_id))
-    assert policy.GetOutputPort("command").Eval(context).outcome == ahead
+    assert command().outcome == ahead
     # ... and while the estimator has seen the part in its cell but not yet its fastener
     # (the person sets a part down before putting its fastener on)
     policy.GetInputPort("task_state").FixValue(context, TaskState(
         (11, 10, step.location), parts=((step.location, step.part.object_id),),
         tools=((step.location, None),), hands=((step.location, step.part.hand, None),)))
-    assert policy.GetOutputPort("command").Eval(context).outcome == ahead
+    assert command().outcome == ahead
 
 
 def test_the_persons_take_and_assemble_time_is_what_their_hands_take(scene):

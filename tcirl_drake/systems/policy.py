@@ -16,12 +16,15 @@ the assistance for the state the prediction leads to, the person having placed t
 and fastener offered (taken out of the stock), so the arms can fetch the next step while
 the person is still assembling this one. Once the person has placed exactly that, the
 command for the new state is that assistance (the objects fetched ahead may be in the
-person's hands by the time the estimator sees the placement).
+person's hands by the time the estimator sees the placement). What was given as ``ahead``
+for each state is the system's abstract state (``Promises``), kept at ``rate_hz``: the
+DualArmController's rate, so the promise kept at an update is the one the controller
+read at it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Mapping
 
 import numpy as np
@@ -56,11 +59,46 @@ class PolicyCommand(Immutable):
         return self.placed + (self.outcome.location,) if self.ahead is not None else None
 
 
+@dataclass(frozen=True)
+class Promises(Immutable):
+    """The ``ahead`` given for each state so far, in the order given: (placed, parts) ->
+    ((tools, ahead), ...), never changed in place. The step under way may be offered with
+    another fastener for a while (its own is in the person's hand, off the stock), and
+    what the arms fetched ahead is what was given first, for the fastener the person then
+    puts on."""
+    given: dict = field(default_factory=dict)
+
+    def fitting(self, task: TaskState) -> tuple[int, Assistance] | None:
+        """(which of the promises for ``task``'s placed cells and parts, the ``ahead``) for
+        the first one given whose fasteners are the ones seen. A fastener not seen in its
+        cell yet (now or when it was promised) does not break a promise: the person sets a
+        part down before taking its fastener, and the estimator counts the placement from
+        the part."""
+        for k, (tools, ahead) in enumerate(self.given.get((task.placed, task.parts), ())):
+            if all(None in (seen, promised) or seen == promised
+                   for (_, seen), (_, promised) in zip(task.tools, tools)):
+                return k, ahead
+        return None
+
+    def keeping(self, task: TaskState, k: int | None, ahead: Assistance) -> Promises:
+        """These promises with ``ahead`` for ``task``'s state: in place of promise k (whose
+        objects left the stock), or after those given before."""
+        key = (task.placed, task.parts)
+        promises = list(self.given.get(key, ()))
+        if k is None:
+            promises.append((task.tools, ahead))
+        else:
+            promises[k] = (task.tools, ahead)
+        return Promises({**self.given, key: tuple(promises)})
+
+
 class TcirlPolicy(LeafSystem):
     def __init__(self, model: ExtendedTaskModel, scene: SceneIndex,
-                 arm_homes: Mapping[str, tuple], human_first: int = 2, prefer=None):
+                 arm_homes: Mapping[str, tuple], human_first: int = 2, prefer=None,
+                 rate_hz: float = 50.0):
         """``prefer``: the part and fastener pairs the robot delivers faster (see
-        ``generate_assistance``); None: the paper's choice."""
+        ``generate_assistance``); None: the paper's choice. ``rate_hz``: how often the
+        promises are kept (see the module)."""
         super().__init__()
         self._model, self._scene, self._homes, self._first = model, scene, dict(arm_homes), human_first
         self._prefer = prefer
@@ -69,12 +107,10 @@ class TcirlPolicy(LeafSystem):
         self._slots = np.array([scene.slots[o] for o in self._ids], float)
         self._items = [StockItem(scene.objects[o], tuple(scene.slots[o])) for o in self._ids]
         self._memo: dict = {}
-        self._last: tuple = ((), None)   # the last call's inputs and command (a pure cache)
-        # (placed, parts) -> ((tools, the ``ahead`` given for that state), ...), first given
-        # first: the step under way may be offered with another fastener for a while (its
-        # own is in the person's hand, off the stock), and what the arms fetched ahead is
-        # what was given for the fastener the person then puts on
-        self._promised: dict = {}
+        # the last call's inputs, promises and (command, promises) (a pure cache)
+        self._last: tuple = ((), None, None)
+        self._promises = self.DeclareAbstractState(AbstractValue.Make(Promises()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._keep_promises)
         self._task = self.DeclareAbstractInputPort("task_state", AbstractValue.Make(TaskState()))
         self._poses = self.DeclareAbstractInputPort("body_poses",
                                                     AbstractValue.Make([RigidTransform()]))
@@ -115,31 +151,14 @@ class TcirlPolicy(LeafSystem):
         return [Observation(k, kind(parts.get(k)), kind(tools.get(k)), hands.get(k))
                 for k in task.placed]
 
-    def _promise_for(self, task: TaskState) -> tuple[int, Assistance] | None:
-        """(which of the promises for ``task``'s placed cells and parts, the ``ahead``
-        given) for the first one given whose fasteners are the ones seen. A fastener not
-        seen in its cell yet (now or when it was promised) does not break a promise: the
-        person sets a part down before taking its fastener, and the estimator counts the
-        placement from the part."""
-        for k, (tools, ahead) in enumerate(self._promised.get((task.placed, task.parts), ())):
-            if all(None in (seen, promised) or seen == promised
-                   for (_, seen), (_, promised) in zip(task.tools, tools)):
-                return k, ahead
-        return None
+    def command_for(self, task: TaskState, stock: Stock,
+                    promises: Promises = Promises()) -> PolicyCommand:
+        return self._command_and_promises(task, stock, promises)[0]
 
-    def _promise(self, task: TaskState, k: int | None, ahead: Assistance) -> None:
-        """Keep ``ahead`` as the promise for ``task``'s state: in place of promise k (whose
-        objects left the stock), or after those given before."""
-        key = (task.placed, task.parts)
-        promises = list(self._promised.get(key, ()))
-        if k is None:
-            promises.append((task.tools, ahead))
-        else:
-            promises[k] = (task.tools, ahead)
-        self._promised[key] = tuple(promises)
-
-    def command_for(self, task: TaskState, stock: Stock) -> PolicyCommand:
-        found = self._promise_for(task)
+    def _command_and_promises(self, task: TaskState, stock: Stock, promises: Promises
+                              ) -> tuple[PolicyCommand, Promises]:
+        """The command for ``task`` with ``stock``, and ``promises`` with its ``ahead``."""
+        found = promises.fitting(task)
         promised = found[1] if found is not None else None
         used = {o for _, o in task.parts} | {o for _, o in task.tools}
         if promised is not None and used.isdisjoint({promised.part.object_id,
@@ -148,21 +167,21 @@ class TcirlPolicy(LeafSystem):
         else:
             prediction, outcome = self._decide(task, stock)
         if not isinstance(outcome, Assistance):
-            return PolicyCommand(task.placed, prediction, outcome)
+            return PolicyCommand(task.placed, prediction, outcome), promises
         offered = (outcome.part.object_id, outcome.tool.object_id)
         after = replace(task, placed=task.placed + (outcome.location,),
                         parts=task.parts + ((outcome.location, offered[0]),),
                         tools=task.tools + ((outcome.location, offered[1]),),
                         hands=task.hands + ((outcome.location, outcome.part.hand,
                                              outcome.tool.hand),))
-        found = self._promise_for(after)
+        found = promises.fitting(after)
         k, ahead = found if found is not None else (None, None)
         if ahead is None or ahead.part.object_id not in stock or ahead.tool.object_id not in stock:
             _, ahead = self._decide(after, Stock([i for i in stock if i.id not in offered]))
             if not isinstance(ahead, Assistance):
-                return PolicyCommand(task.placed, prediction, outcome)
-            self._promise(after, k, ahead)
-        return PolicyCommand(task.placed, prediction, outcome, ahead)
+                return PolicyCommand(task.placed, prediction, outcome), promises
+            promises = promises.keeping(after, k, ahead)
+        return PolicyCommand(task.placed, prediction, outcome, ahead), promises
 
     def _decide(self, task: TaskState, stock: Stock):
         """(prediction, outcome) for ``task`` with ``stock``: wait (None, None) before the
@@ -179,16 +198,29 @@ class TcirlPolicy(LeafSystem):
         return self._memo[key]
 
     def _calc(self, context, output):
+        output.set_value(self._now(context)[0])
+
+    def _keep_promises(self, context, state):
+        promises = self._now(context)[1]
+        if promises is not context.get_abstract_state(self._promises).get_value():
+            state.get_mutable_abstract_state(self._promises).set_value(promises)
+
+    def _now(self, context) -> tuple[PolicyCommand, Promises]:
+        """The command for the inputs and promises in ``context``, and the promises with
+        its ``ahead``."""
         holds = tuple(self._robot.Eval(context)) if self._robot.HasValue(context) else ()
         task = self._task.Eval(context)
         poses = self._poses.Eval(context)
         on_slots = self._on_slots(poses)
         committed = self._committed(task, holds)
-        # the same inputs as the last call give its command: skip rebuilding the stock
+        promises = context.get_abstract_state(self._promises).get_value()
+        # the same inputs and promises as the last call give its command: skip rebuilding
+        # the stock
         inputs = (task, holds, frozenset(committed), on_slots.tobytes())
-        if self._last[0] != inputs:
-            self._last = (inputs, self.command_for(task, self.stock(poses, holds, committed, on_slots)))
-        output.set_value(self._last[1])
+        if self._last[0] != inputs or self._last[1] is not promises:
+            self._last = (inputs, promises, self._command_and_promises(
+                task, self.stock(poses, holds, committed, on_slots), promises))
+        return self._last[2]
 
     def _committed(self, task: TaskState, robot_holds) -> set[str]:
         """The fasteners in the grippers still to go on parts already placed (the person
