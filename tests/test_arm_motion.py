@@ -404,6 +404,59 @@ def test_the_next_part_waits_short_of_its_handover_pose_until_the_last_fastener_
         assert (after.lanes[0].motion is not None) == goes, (holds, other_arm_holds)
 
 
+def test_a_fastener_waits_short_of_its_handover_pose_while_the_step_before_is_in_hand(station):
+    """With the step fetched ahead, the arm bringing its fastener stops at the staging pose
+    while the person still holds the part or fastener of the step before (the one planned
+    before it), or the other arm holds one out: the hand carrying that fastener from
+    where it took it, in front of that hand, to its part passed through the forearm (a
+    Table III run: 1.3 mm). Any other object the tracker sees near a palm (a fastener
+    already on its part, under a still palm) does not hold it back. One the person has
+    already taken from the staging pose is let go of there: the arm does not go on into
+    the pose, where the hand is."""
+    from dataclasses import replace
+    from tcirl_drake.learning.assistance import Assistance, Delivery
+    controller, stock, q = _from_the_ready_poses(station)
+    part, tool = (Delivery(o, stock[o].kind, "left", 0.0, hand, stock[o].position)
+                  for o, hand in (("part_yellow_hex_1", "right"), ("fastener_hex_2", "left")))
+    planned = controller.delivery_planner.plan_assistance(Assistance(0, part, tool), q, 0.0)
+    k = next(k for k, lane in enumerate(planned.lanes)
+             if any(step.kind == "offer" and step.object_id == "fastener_hex_2" for step in lane))
+    arm = ("left", "right")[k]
+    lane = planned.lanes[k]
+    into = next(i for i, step in enumerate(lane) if step.kind == "offer"
+                and step.object_id == "fastener_hex_2") - 1
+    assert lane[into].kind == "move"
+    at = q.copy()
+    at[controller.planner.arm_indices(arm)] = next(
+        step.q for step in reversed(lane[:into]) if step.kind == "move")[
+        controller.planner.arm_indices(arm)]
+    lanes = [Lane(), Lane()]
+    lanes[k] = Lane(lane, index=into)
+    held = [None, None]
+    held[k] = "fastener_hex_2"
+    s = ControllerState(lanes=tuple(lanes), q=at, held=tuple(held), part="part_yellow_hex_1",
+                        tool="fastener_hex_2", before=("part_red_hex_2", "fastener_hex_5"))
+    context = controller.CreateDefaultContext()
+    for holds, other_arm_holds, goes in ((("fastener_hex_5", None), None, False),
+                                         ((None, "part_red_hex_2"), None, False),
+                                         ((None, None), "fastener_hex_5", False),
+                                         (("fastener_square_1", None), None, True),
+                                         ((None, "part_yellow_hex_1"), None, True),
+                                         ((None, None), None, True)):
+        controller.GetInputPort("human_holds").FixValue(context, holds)
+        other = list(held)
+        other[1 - k] = other_arm_holds
+        after = controller._advance(replace(s, held=tuple(other)), 1.0, context)
+        assert (after.lanes[k].motion is not None) == goes, (holds, other_arm_holds)
+    # taken from the staging pose: held out there, not carried on into the pose
+    controller.GetInputPort("human_holds").FixValue(
+        context, ("fastener_hex_2", None) if arm == "right" else (None, "fastener_hex_2"))
+    after = controller._advance(s, 1.0, context)
+    assert after.lanes[k].motion is None and after.lanes[k].index > into + 1
+    assert after.offers[k] is not None and after.offers[k].object_id == "fastener_hex_2"
+    assert np.allclose(after.q, at)
+
+
 def test_an_object_its_hands_arm_cannot_reach_is_held_out_in_the_middle_by_the_other(station):
     """fastener_crisscross_5, at the left end of paper_4x3's stack, for the person's left
     hand: the right arm cannot reach it, so the left arm brings it, and holds it out in

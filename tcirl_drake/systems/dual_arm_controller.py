@@ -155,6 +155,7 @@ class ControllerState(Immutable):
     location: int | None = None                    # the location that plan delivers to
     part: str | None = None                        # the part that plan delivers
     tool: str | None = None                        # and its fastener
+    before: tuple[str | None, str | None] = (None, None)   # the part and fastener planned before
     lanes: tuple[Lane, Lane] = (Lane(), Lane())
     progress_t: float = 0.0
     rate: float = 1.0                              # motion seconds per second from progress_t
@@ -551,7 +552,7 @@ class DualArmController(LeafSystem):
         fastest = (t, assistance.location) + tuple(
             self._lane_time(start, k, lane) for k, lane in enumerate(planned.lanes))
         s = replace(s, fastest=s.fastest + (fastest,), part=assistance.part.object_id,
-                    tool=assistance.tool.object_id)
+                    tool=assistance.tool.object_id, before=(s.part, s.tool))
         planned = planned._replace(notes=planned.notes + PlanNotes(
             steps=((t, assistance.location, self._how(s, planned, assistance.part.object_id)),)))
         return self._run(s, planned)
@@ -739,6 +740,8 @@ class DualArmController(LeafSystem):
                 if s.lanes[1 - k].index < step.until:
                     return s
                 lane = replace(lane, index=lane.index + 1)
+            elif step.kind == "move" and lane.motion is None and self._taken_early(lane, holds):
+                lane = replace(lane, index=lane.index + 1)
             elif step.kind == "move":
                 if lane.motion is None:
                     other = s.lanes[1 - k]
@@ -791,17 +794,32 @@ class DualArmController(LeafSystem):
 
     @staticmethod
     def _in_the_way_of_assembling(s: ControllerState, lane: Lane, holds) -> bool:
-        """The lane's next move takes the step's part into its handover pose while the
-        fastener of the step before (whose part was just placed, which this step was
-        planned on) is still to be put on: held out by the other arm or in the person's
-        hand. The arm waits where it is, at the staging pose, until the person has let go
-        of it: held out, it stood where the hand putting that fastener on passed, and the
-        person, having waited for it to go, went through it (a Table III run: the forearm
-        5 mm into the fastener on its way to the cell behind the handover pose)."""
+        """The lane's next move takes the step's part or fastener into its handover pose
+        while an object of a step before is still to be put on: held out by the other arm
+        or in the person's hand. The arm waits where it is, at the staging pose, until the
+        person has let go of it: held out, it stood where the hand putting that object on
+        passed, and the person, having waited for it to go, went through it (Table III
+        runs: the forearm 5 mm into the fastener on its way to the cell behind the handover
+        pose; with the step fetched ahead, 1.3 mm into the fastener of the step under way,
+        carried from that pose to its part). The part waits for anything else in the hands
+        or grippers (a fastener whose part was just placed, which this step was planned
+        on); the fastener only for the part and fastener planned before it: the tracker
+        also sees a fastener already on its part as held while a still palm is near it."""
         following = lane.steps[lane.index + 1] if lane.index + 1 < len(lane.steps) else None
-        if following is None or following.kind != "offer" or following.object_id != s.part:
+        if following is None or following.kind != "offer" or following.object_id not in (s.part, s.tool):
             return False
-        return any(o is not None and o not in (s.part, s.tool) for o in holds + s.held)
+        to_go_on = [o for o in holds + s.held if o is not None and o not in (s.part, s.tool)]
+        if following.object_id == s.part:
+            return bool(to_go_on)
+        return any(o in s.before for o in to_go_on)
+
+    @staticmethod
+    def _taken_early(lane: Lane, holds) -> bool:
+        """The lane's next move takes an object into its handover pose that the person
+        already holds: taken from the staging pose, where the arm waited. The arm does not
+        move into the pose, where the hand is; it lets go where it is."""
+        following = lane.steps[lane.index + 1] if lane.index + 1 < len(lane.steps) else None
+        return following is not None and following.kind == "offer" and following.object_id in holds
 
     def _hand_not_ready(self, s: ControllerState, lane: Lane, t: float, holds) -> bool:
         """The lane's next move takes an object into its handover pose while the hand that
