@@ -1016,3 +1016,23 @@ def test_what_the_person_leaves_held_out_goes_back_and_the_arms_make_room_at_the
         10, delivery("part_red_square_2", "right"), delivery("fastener_square_2", "left"))))
     simulator.AdvanceTo(t + 14.0)                # the person placed at 8: the next step
     assert started() > before
+
+
+def test_an_object_goes_back_to_its_own_slot_whatever_the_lane_has_done():
+    """After an abort an arm puts back what it holds where that object came from: from
+    the step carrying it, though the lane was planned with it already in the gripper
+    (fetched ahead, the plan queued behind an ``after``: it went home tucked back with
+    the fastener and pressed it into the robot's body), and not where an object the lane
+    handled before it came from."""
+    from tcirl_drake.systems.dual_arm_controller import _back_for
+    own, earlier = (np.zeros(18), np.ones(18)), (np.full(18, 2.0), np.full(18, 3.0))
+    queued = Lane((Step("after", "left", until=2), Step("move", "left", np.zeros(18), "fastener_square_4",
+                                                         back=own),
+                   Step("offer", "left", np.zeros(18), "fastener_square_4", back=own)))
+    assert _back_for(queued, "left", "fastener_square_4") == own
+    done = Lane((Step("grasp", "left", np.zeros(18), "fastener_square_1", back=earlier),
+                 Step("move", "left", np.zeros(18), "fastener_square_1", back=earlier),
+                 Step("after", "left", until=2), Step("move", "left", np.zeros(18), "fastener_square_4",
+                                                      back=own)), index=2)
+    assert _back_for(done, "left", "fastener_square_4") == own
+    assert _back_for(done, "left", None) == earlier     # nothing held: as before

@@ -192,6 +192,24 @@ def _same(outcome, ahead: Assistance) -> bool:
         for a, b in ((outcome.part, ahead.part), (outcome.tool, ahead.tool)))
 
 
+def _back_for(lane: Lane, arm: str, held: str | None) -> tuple:
+    """Where what ``arm`` holds (``held``) goes back (a step's ``back``): from the lane's
+    step under way, the last one done that carried it, or the next one that does (a lane
+    planned with the object already in the gripper: fetched ahead, the plan queued behind
+    what the lane had to do; without it, the arm went home tucked back with a fastener
+    and pressed it into the robot's body)."""
+    if lane.step is not None and lane.step.back and (held is None or lane.step.object_id == held):
+        return lane.step.back
+    done = lane.steps[: lane.index]
+    if held is None:
+        return last_back(done, arm)
+    carrying = [step for step in done if step.arm == arm and step.back and step.object_id == held]
+    if carrying:
+        return carrying[-1].back
+    return next((step.back for step in lane.steps[lane.index:]
+                 if step.arm == arm and step.back and step.object_id == held), ())
+
+
 def _with(pair: tuple, k: int, value) -> tuple:
     out = list(pair)
     out[k] = value
@@ -659,8 +677,7 @@ class DualArmController(LeafSystem):
         offers, arms = list(s.offers), []
         for k in order:
             arm, lane, held = ARMS[k], s.lanes[k], s.held[k]
-            back = (lane.step.back if lane.step is not None else ()) or \
-                last_back(lane.steps[: lane.index], arm)
+            back = _back_for(lane, arm, held)
             letting_go = None
             if offers[k] is not None and offers[k].since is not None:    # the person has it
                 held, letting_go = None, offers[k].object_id
