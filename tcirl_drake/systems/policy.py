@@ -30,7 +30,7 @@ from typing import Mapping
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from tcirl_drake.learning.assistance import Assistance, NoAssistance
 from tcirl_drake.learning.model import END, ExtendedTaskModel
@@ -115,8 +115,15 @@ class TcirlPolicy(LeafSystem):
         self._poses = self.DeclareAbstractInputPort("body_poses",
                                                     AbstractValue.Make([RigidTransform()]))
         self._robot = self.DeclareAbstractInputPort("robot_grasp", AbstractValue.Make((None, None)))
+        # (command, promises with its ``ahead``), worked out once for each new set of inputs
+        # and promises, for the command port and the update that keeps the promises alike
+        self._now = self.DeclareCacheEntry(
+            description="command and promises", value_producer=ValueProducer(
+                allocate=lambda: AbstractValue.Make((None, None)), calc=self._calc_now),
+            prerequisites_of_calc={self._task.ticket(), self._poses.ticket(), self._robot.ticket(),
+                                   self.abstract_state_ticket(self._promises)})
         self.DeclareAbstractOutputPort("command", lambda: AbstractValue.Make(PolicyCommand((), None)),
-                                       self._calc)
+                                       self._calc, prerequisites_of_calc={self._now.ticket()})
 
     def _on_slots(self, poses) -> np.ndarray:
         """For each object (scene order), whether it lies on its stack slot."""
@@ -198,14 +205,14 @@ class TcirlPolicy(LeafSystem):
         return self._memo[key]
 
     def _calc(self, context, output):
-        output.set_value(self._now(context)[0])
+        output.set_value(self._now.Eval(context)[0])
 
     def _keep_promises(self, context, state):
-        promises = self._now(context)[1]
+        promises = self._now.Eval(context)[1]
         if promises is not context.get_abstract_state(self._promises).get_value():
             state.get_mutable_abstract_state(self._promises).set_value(promises)
 
-    def _now(self, context) -> tuple[PolicyCommand, Promises]:
+    def _calc_now(self, context, value):
         """The command for the inputs and promises in ``context``, and the promises with
         its ``ahead``."""
         holds = tuple(self._robot.Eval(context)) if self._robot.HasValue(context) else ()
@@ -220,7 +227,7 @@ class TcirlPolicy(LeafSystem):
         if self._last[0] != inputs or self._last[1] is not promises:
             self._last = (inputs, promises, self._command_and_promises(
                 task, self.stock(poses, holds, committed, on_slots), promises))
-        return self._last[2]
+        value.set_value(self._last[2])
 
     def _committed(self, task: TaskState, robot_holds) -> set[str]:
         """The fasteners in the grippers still to go on parts already placed (the person
