@@ -148,6 +148,13 @@ class Lane(Immutable):
     def step(self) -> Step | None:
         return None if self.done else self.steps[self.index]
 
+    @property
+    def offer_next(self) -> Step | None:
+        """The offer that follows the step under way (the move into its handover pose),
+        if one does."""
+        following = self.steps[self.index + 1] if self.index + 1 < len(self.steps) else None
+        return following if following is not None and following.kind == "offer" else None
+
 
 @dataclass(frozen=True)
 class ControllerState(Immutable):
@@ -822,8 +829,8 @@ class DualArmController(LeafSystem):
         or grippers (a fastener whose part was just placed, which this step was planned
         on); the fastener only for the part and fastener planned before it: the tracker
         also sees a fastener already on its part as held while a still palm is near it."""
-        following = lane.steps[lane.index + 1] if lane.index + 1 < len(lane.steps) else None
-        if following is None or following.kind != "offer" or following.object_id not in (s.part, s.tool):
+        following = lane.offer_next
+        if following is None or following.object_id not in (s.part, s.tool):
             return False
         to_go_on = [o for o in holds + s.held if o is not None and o not in (s.part, s.tool)]
         if following.object_id == s.part:
@@ -835,8 +842,8 @@ class DualArmController(LeafSystem):
         """The lane's next move takes an object into its handover pose that the person
         already holds: taken from the staging pose, where the arm waited. The arm does not
         move into the pose, where the hand is; it lets go where it is."""
-        following = lane.steps[lane.index + 1] if lane.index + 1 < len(lane.steps) else None
-        return following is not None and following.kind == "offer" and following.object_id in holds
+        following = lane.offer_next
+        return following is not None and following.object_id in holds
 
     def _hand_not_ready(self, s: ControllerState, lane: Lane, t: float, holds) -> bool:
         """The lane's next move takes an object into its handover pose while the hand that
@@ -847,9 +854,8 @@ class DualArmController(LeafSystem):
         (a Table III run: 10 mm into it). A hand holding something places it first and
         looks for the arms before it does; waiting for it at the staging pose, the arm
         stood in its way and each waited for the other."""
-        following = lane.steps[lane.index + 1] if lane.index + 1 < len(lane.steps) else None
-        if following is None or following.kind != "offer" or not following.hand or \
-                not s.palm_still:
+        following = lane.offer_next
+        if following is None or not following.hand or not s.palm_still:
             return False
         k = ("left", "right").index(following.hand)
         if len(holds) == 2 and holds[k] is not None:
