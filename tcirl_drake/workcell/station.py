@@ -27,7 +27,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from tcirl_drake.models.package import (YUMI_URL, add_model_package, model_file_url, object_body_name,
                                 object_model_file, WORKSPACE)
-from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET
+from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET, HANDS
 from tcirl_drake.models.yumi import ARM_JOINTS, SYNC_POSE_DEG, TCP_OFFSET
 from tcirl_drake.workcell.scenario import Scenario
 from tcirl_drake.task.grid import AssemblyGrid
@@ -206,11 +206,11 @@ def hand_origins(plant) -> dict[str, np.ndarray]:
     """Where each of the person's palms is with its slides at zero (the person's model
     defines it)."""
     context = plant.CreateDefaultContext()
-    for hand in ("left", "right"):
+    for hand in HANDS:
         for axis in ("x", "y", "z"):
             plant.GetJointByName(f"{hand}_hand_{axis}").set_translation(context, 0.0)
     return {hand: plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(f"{hand}_hand")).translation()
-            for hand in ("left", "right")}
+            for hand in HANDS}
 
 
 def hand_rests(plant) -> dict[str, np.ndarray]:
