@@ -401,3 +401,27 @@ def test_the_checkers_verdict_agrees_with_the_plants_signed_distances(station, c
             clear += 1
             assert verdict.ok, (item.id, target, closest, verdict)
     assert near >= 2 and clear >= 2, (near, clear)
+
+
+def test_the_clearance_bounded_by_spheres_is_the_exact_one_when_nearer_than_the_bound(
+        station, clearance, planner, at_ready):
+    # robot_to(within=d) measures only the body pairs whose bounding spheres come within d:
+    # below d it must be the exact distance, above it never below d.
+    rng = np.random.default_rng(5)
+    items = [item for item in station.stock if item.position[1] > -0.05]     # the left half
+    nearer = farther = 0
+    for item in items[::3]:
+        target = (item.position[0] + rng.uniform(-0.02, 0.02), item.position[1] + rng.uniform(-0.02, 0.02),
+                  GRASP_TCP_HEIGHT + rng.uniform(0.01, 0.06))
+        q = planner.solve("left", top_down(target), at_ready,
+                          clear=lambda q: Clearance(float("inf"))).q
+        objects = [item.id, items[0].id]
+        exact = clearance.robot_to(q, objects)
+        bounded = clearance.robot_to(q, objects, within=0.03)
+        if exact.signed < 0.03:
+            nearer += 1
+            assert (bounded.signed, bounded.what) == (exact.signed, exact.what)
+        else:
+            farther += 1
+            assert bounded.signed >= 0.03
+    assert nearer and farther

@@ -59,9 +59,17 @@ class Retimer:
         self._velocity = np.asarray(velocity_limits, float)
         self._acceleration = np.full(plant.num_positions(), acceleration_limit)
         self._tcp_speed = tcp_speed_limit
+        self._made: dict = {}      # the motions made so far, by their points: a memo of a
+                                   # pure function (ArmMotions are never changed)
 
     def motion(self, q0, q1, via=(), smooth: bool = False) -> ArmMotion:
-        points = [np.asarray(p, float) for p in (q0, *via, q1)]
+        points = tuple(np.asarray(p, float) for p in (q0, *via, q1))
+        key = (tuple(p.tobytes() for p in points), smooth)
+        if key not in self._made:      # an arm makes the same moves again and again
+            self._made[key] = self._motion(points, smooth)
+        return self._made[key]
+
+    def _motion(self, points, smooth: bool) -> ArmMotion:
         points = [p for k, p in enumerate(points) if k == 0 or np.max(np.abs(p - points[k - 1])) >= 1e-9]
         if smooth and len(points) > 2:
             piece = self._retimed(*points)

@@ -554,7 +554,7 @@ class DualArmController(LeafSystem):
             q, _ = self._reference(s, at)
             for k in range(2):
                 q[self._finger_q[k]] = s.fingers[k]
-            return self._clearance.robot_to(q, holds, s.held)
+            return self._clearance.robot_to(q, holds, s.held, within=STOP_DISTANCE)
         then = distance_at(later)
         if then.signed >= STOP_DISTANCE:     # the usual case: one query, not two
             return None
@@ -902,12 +902,16 @@ class DualArmController(LeafSystem):
         return replace(s, lanes=_with(s.lanes, k, lane))
 
     def _motion(self, q: np.ndarray, k: int, step: Step) -> ArmMotion:
-        """Arm k's move of ``step`` from q: only its own joints change."""
+        """Arm k's move of ``step`` from q. Only its own joints are to be read from it: the
+        others stand at zero, as its timing does not depend on them, so that the Retimer
+        times each move of an arm once however the other arm and the fingers stand."""
+        mine = self._arm_q[k]
+
         def own(target):
-            out = q.copy()
-            out[self._arm_q[k]] = target[self._arm_q[k]]
+            out = np.zeros_like(q)
+            out[mine] = target[mine]
             return out
-        return self._retimer.motion(q, own(step.q), via=tuple(own(p) for p in step.via),
+        return self._retimer.motion(own(q), own(step.q), via=tuple(own(p) for p in step.via),
                                     smooth=step.line)
 
     def _apart(self, s: ControllerState, k: int, motion: ArmMotion, step: Step) -> bool:

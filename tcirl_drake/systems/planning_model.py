@@ -39,6 +39,7 @@ from pydrake.planning import RobotDiagramBuilder, SceneGraphCollisionChecker
 from tcirl_drake.models.package import (add_model_package, object_body_name,
                                         object_model_file, planning_model_url)
 from tcirl_drake.models.yumi import ARM_SIDE
+from tcirl_drake.systems.scene import bounding_sphere
 from tcirl_drake.task.stock import Stock
 
 MIN_CLEARANCE = 0.005     # m: the robot's closest approach to anything it is not after
@@ -171,6 +172,13 @@ class PlanningModel:
         self._geometries = {body.index(): list(plant.GetCollisionGeometriesForBody(body))
                             for body in robot + list(self._carried.values())
                             + list(self._bodies.values()) + list(self._palms.values())}
+        # and a sphere around each one's geometry (centre in the body frame, radius), so
+        # that robot_to measures only the pairs of bodies that can be that near
+        inspector = self.diagram.scene_graph().model_inspector()
+        self._spheres = {int(index): np.append(*sphere[:2]) for index in self._geometries
+                         if (sphere := bounding_sphere(plant, inspector, plant.get_body(index)))}
+        self._arm_geometry_bodies = {arm: [b for b in bodies if int(b.index()) in self._spheres]
+                                     for arm, bodies in self._arm_bodies.items()}
         for (arm, _), body in self._carried.items():
             self._names[body.index()] = f"what the {arm} gripper carries"
         # Paddings and filters are set as whole matrices: one call per pair would take a
@@ -324,16 +332,18 @@ class PlanningModel:
                 if o:
                     self._carry(arm, None, previous=o)
 
-    def robot_to(self, q: np.ndarray, objects, held: tuple[str | None, str | None] = (None, None)
-                 ) -> Clearance:
+    def robot_to(self, q: np.ndarray, objects, held: tuple[str | None, str | None] = (None, None),
+                 within: float = math.inf) -> Clearance:
         """The signed distance between the YuMi's arms at q (each gripper with what it
         carries, ``held`` for left and right) and the nearest of ``objects`` and the
-        person's palms, where they were last seen (``inf``: none of them). Exact pair
-        queries on the planning model's own context, about a millisecond: fast enough for
-        the controller to ask every update."""
+        person's palms, where they were last seen (``inf``: none of them, or none nearer
+        than ``within``). Exact pair queries on the planning model's own context, only
+        for the bodies whose bounding spheres come nearer than ``within``: tens of
+        microseconds while the hands are far from the arms."""
         objects = [o for o in objects if o in self._bodies and o not in held]
         targets = [(o, self._bodies[o]) for o in objects] + [
             (f"the person's {side} hand", self._palms[side]) for side in self._palm_seen]
+        targets = [(what, body) for what, body in targets if int(body.index()) in self._spheres]
         if not targets:
             return Clearance(math.inf)
         plant = self.plant
@@ -341,18 +351,35 @@ class PlanningModel:
         for side, palm in self._palm_seen.items():
             full[self._hand_q[side]] = palm - self._palm_at_zero[side]
         plant.SetPositions(self._context, full)
+        robot = self._robot_with(held)
+        pairs = [(a, b, what) for what, b in targets for a in robot]
+        if math.isfinite(within):
+            poses = plant.get_body_poses_output_port().Eval(self._context)
+            bodies = [int(b.index()) for b in robot] + [int(b.index()) for _, b in targets]
+            frames = np.array([poses[b].GetAsMatrix34() for b in bodies])
+            local = np.array([self._spheres[b] for b in bodies])       # [body, x y z radius]
+            centres = np.einsum("kij,kj->ki", frames[:, :, :3], local[:, :3]) + frames[:, :, 3]
+            n = len(robot)
+            gaps = np.linalg.norm(centres[n:, None, :] - centres[None, :n, :], axis=2) \
+                - local[n:, None, 3] - local[None, :n, 3]              # [target, robot]
+            pairs = [pairs[k] for k in np.nonzero(gaps.ravel() < within)[0]]
+        if not pairs:
+            return Clearance(math.inf)
         query = plant.get_geometry_query_input_port().Eval(self._context)
-        robot = [g for arm, o in zip(ARM_SIDE, held)
-                 for body in self._arm_bodies[arm] + ([self._carried[(arm, o)]] if o else [])
-                 for g in self._geometries[body.index()]]
         best = Clearance(math.inf)
-        for what, body in targets:
-            for b in self._geometries[body.index()]:
-                for a in robot:
-                    signed = query.ComputeSignedDistancePairClosestPoints(a, b).distance
+        for a, b, what in pairs:
+            for g in self._geometries[a.index()]:
+                for h in self._geometries[b.index()]:
+                    signed = query.ComputeSignedDistancePairClosestPoints(g, h).distance
                     if signed < best.signed:
                         best = Clearance(float(signed), what, float(signed))
         return best
+
+    def _robot_with(self, held: tuple[str | None, str | None]) -> list:
+        """The YuMi's bodies with collision geometry, each gripper's carried object's
+        (``held``, left and right) among them."""
+        return [body for arm, o in zip(ARM_SIDE, held)
+                for body in self._arm_geometry_bodies[arm] + ([self._carried[(arm, o)]] if o else [])]
 
     def _closest(self, a: np.ndarray, b: np.ndarray, arm: str, held: str | None) -> Clearance:
         """The nearest approach of ``arm`` along a move the edge test refused, sampled at
