@@ -95,3 +95,31 @@ def test_a_sleeping_object_is_held_where_it_lay_and_falls_back_on_the_desk_once_
     simulator.AdvanceTo(1.0)
     # on the desk again, not through it (its contact with the desk is back)
     assert plant.EvalBodyPoseInWorld(context, body).translation() == pytest.approx(on_slot, abs=0.002)
+
+
+def _pairs_between(station, root, a: str, b: str) -> int:
+    """How many contact points SceneGraph finds between objects a and b."""
+    plant, inspector = station.plant, station.scene_graph.model_inspector()
+    query = station.scene_graph.get_query_output_port().Eval(station.scene_graph.GetMyContextFromRoot(root))
+    bodies = {station.object_bodies[a].index(), station.object_bodies[b].index()}
+    return sum({plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index() for g in (p.id_A, p.id_B)}
+               == bodies for p in query.ComputePointPairPenetration())
+
+
+def test_objects_asleep_one_on_another_leave_the_contact_problem_until_one_wakes(station):
+    # A fastener resting on its part (as on an assembled cell): asleep together, the
+    # contact between them is filtered out; awake again, it is back.
+    resting, plant = _resting(station), station.plant
+    root = station.create_context()
+    context = plant.GetMyMutableContextFromRoot(root)
+    part, fastener = "part_blue_hex_1", "fastener_hex_2"
+    top = _centre(station, context, part) + [0.0, 0.0, 0.01]          # parts are 2 cm high
+    plant.SetFreeBodyPose(context, station.object_bodies[fastener],
+                          RigidTransform(top + [0.0, 0.0, 0.015 + 0.001 - 0.0005]))  # feet 0.5 mm in
+    assert _pairs_between(station, root, part, fastener) > 0
+    resting.update(root)
+    assert {part, fastener} <= resting.asleep(context)
+    assert _pairs_between(station, root, part, fastener) == 0
+    resting.update(root, held={part})
+    assert part not in resting.asleep(context) and fastener in resting.asleep(context)
+    assert _pairs_between(station, root, part, fastener) > 0

@@ -5,11 +5,12 @@ Most of a plant step went to the contact problem of the objects resting on the d
 rigid-body engines put resting bodies to sleep, an object here sleeps while it is at
 rest and no arm link, palm or moving object comes within WAKE_GAP of it: its free joint
 is locked (``Joint.Lock``; SAP leaves a locked body's velocities out of the problem) and
-its shapes' contact with the desk is filtered out of SceneGraph's query (which still found
-the pairs and had the plant assemble them). It wakes, at rest where it lay, as soon as
+its shapes' contact with the desk and with every other sleeping object (a fastener asleep
+on its part) is filtered out of SceneGraph's query (which still found the pairs and had
+the plant assemble them: 40-70 pairs by the end of paper_4x3). It wakes, at rest where it lay, as soon as
 something comes that near, before it can reach it: the loop checks every CHECK_PERIOD,
-and the fastest bodies of a paper_4x3 collaboration, the palms, go 1.4 m/s: 1.4 cm in
-10 ms. An object a gripper or a hand holds never sleeps. Drake keeps a joint's lock in
+and the fastest bodies of a paper_4x3 collaboration, the palms, go 1.4 m/s: 2.8 cm in
+20 ms. An object a gripper or a hand holds never sleeps. Drake keeps a joint's lock in
 the plant context and the collision filters in SceneGraph's, so, like the welds, they
 are set from the loop between advances (``simulation.run``).
 """
@@ -24,7 +25,7 @@ from tcirl_drake.systems.planning_model import arm_of
 from tcirl_drake.systems.scene import SceneIndex, bounding_sphere
 
 WAKE_GAP = 0.05        # m between the bounding spheres of an object and anything moving
-CHECK_PERIOD = 0.01    # s between checks
+CHECK_PERIOD = 0.02    # s between checks
 REST_SPEED = 0.005     # m/s: an object slower than this (any point of it) is at rest
 
 
@@ -47,8 +48,9 @@ class RestingObjects:
         self._object_radius, self._mover_radius = radius[: len(objects)], radius[len(objects):]
         # each object's shapes, filtered out of the contact query with the desk's while it
         # sleeps: their contact pairs were still assembled for the locked body
-        self._desk = GeometrySet(list(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("desk"))))
-        self._shapes = [GeometrySet(list(shapes)) for _, _, shapes in spheres[: len(objects)]]
+        self._desk_ids = list(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("desk")))
+        self._shape_ids = [list(shapes) for _, _, shapes in spheres[: len(objects)]]
+        self._shapes = [GeometrySet(ids) for ids in self._shape_ids]
         self._joints = [next(plant.get_joint(j) for j in plant.GetJointIndices(b.model_instance())
                              if plant.get_joint(j).child_body().index() == b.index()) for b in objects]
         # each free joint's six velocities (angular, then translational, in the world frame:
@@ -78,17 +80,26 @@ class RestingObjects:
             gaps[k, np.arange(len(k))] = np.inf       # not itself
             near |= (gaps < WAKE_GAP).any(axis=1)
         awake = moving | near | np.array([o in held for o in self._ids])
-        filters = None
-        for joint, wake, shapes in zip(self._joints, awake, self._shapes):
-            if wake == joint.is_locked(plant_context):
-                filters = filters or self._scene_graph.collision_filter_manager(
-                    self._scene_graph.GetMyMutableContextFromRoot(root_context))
-                if wake:
-                    joint.Unlock(plant_context)
-                    filters.Apply(CollisionFilterDeclaration().AllowBetween(shapes, self._desk))
-                else:
-                    joint.Lock(plant_context)
-                    filters.Apply(CollisionFilterDeclaration().ExcludeBetween(shapes, self._desk))
+        locked = np.array([joint.is_locked(plant_context) for joint in self._joints])
+        waking, falling_asleep = np.nonzero(awake & locked)[0], np.nonzero(~awake & ~locked)[0]
+        if not (waking.size or falling_asleep.size):
+            return
+        filters = self._scene_graph.collision_filter_manager(
+            self._scene_graph.GetMyMutableContextFromRoot(root_context))
+        for k in waking:       # it touches the desk and every object again
+            self._joints[k].Unlock(plant_context)
+            filters.Apply(CollisionFilterDeclaration().AllowBetween(
+                self._shapes[k], self._desk_and(np.arange(len(self._ids)) != k)))
+        for k in falling_asleep:     # not the desk, nor what sleeps with it (one on another)
+            self._joints[k].Lock(plant_context)
+            others = ~awake
+            others[k] = False
+            filters.Apply(CollisionFilterDeclaration().ExcludeBetween(
+                self._shapes[k], self._desk_and(others)))
+
+    def _desk_and(self, objects: np.ndarray) -> GeometrySet:
+        """The desk's shapes and those of the ``objects`` (a mask over them)."""
+        return GeometrySet(self._desk_ids + [g for k in np.nonzero(objects)[0] for g in self._shape_ids[k]])
 
 
 def _gaps(centres, radii, others, other_radii) -> np.ndarray:

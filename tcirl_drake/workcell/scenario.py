@@ -155,7 +155,8 @@ class WorkcellConfig:
 
 @dataclass
 class SimulationConfig:
-    time_step: float = 0.008     # s; at 4 ms the same runs gave the same counts, 1.6 x slower
+    time_step: float = 0.01      # s; every system's period at its default rate (sensor 10 ms,
+                                 # sleep check and controller 20 ms) is a multiple of it
     discrete_contact_approximation: str = "sap"
     sleep_resting_objects: bool = True   # lock the free joint of an object at rest that
                                          # nothing comes near (workcell/resting.py)
