@@ -52,9 +52,10 @@ def test_small_scenario_runs_end_to_end(small_run):
         assert step["delivery"] is None
         assert step["robot_idle_s"] == pytest.approx(step["cycle_s"], abs=0.06)
         assert step["functional_delay_s"] == 0 and step["concurrent_s"] == 0
-    # the demonstrations and the person alone ran as Dask tasks beside the collaboration
+    # the demonstrations ran as Dask tasks side by side, the person alone after the
+    # collaboration (the cluster is on this machine)
     assert "side by side on the Dask cluster" in report["timing"]["teaching"]
-    assert "beside the collaboration" in report["timing"]["alone"]
+    assert "after the collaboration" in report["timing"]["alone"]
     assert collaboration["assisted_over_alone"] == pytest.approx(
         fluency["total"]["cycle_s"] / alone["total"]["cycle_s"], rel=1e-3)
     # learned from the simulated tracker's logs: red above, blue below, hands as taught

@@ -54,9 +54,10 @@ def run_scenario(scenario: Scenario, out: Path, scripted: bool = False,
                  meshcat: bool = True, plots: bool = True, client=None) -> RunResult:
     """One run; ``plots=False`` leaves out plan.png (a sweep of a thousand scripted runs
     would spend most of its time drawing them). With a Dask ``client`` the simulated
-    demonstrations and the person alone run as tasks on its cluster, beside each other and
-    beside the collaboration; without one, one after the other in this process (as in a
-    sweep's worker, whose cluster is busy with other runs)."""
+    demonstrations and the person alone run as tasks on its cluster: the demonstrations
+    side by side, the person alone beside the collaboration on a cluster elsewhere and
+    after it on one of this machine (LocalCluster); without one, one after the other in
+    this process (as in a sweep's worker, whose cluster is busy with other runs)."""
     out.mkdir(parents=True, exist_ok=True)
     if scripted:
         result = RunResult(*_run_scripted(scenario, out))
@@ -179,7 +180,12 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
         f"{'one after the other' if client is None else 'on the Dask cluster'}):")
     demonstrations = [_start(client, simulate_demonstration, scenario, k, priority=1)
                       for k in range(n)]
-    alone = _start(client, simulate_alone, scenario) if scenario.collaboration.compare_alone else None
+    # On a cluster of this machine the person alone waits for the collaboration: beside it,
+    # each simulation ran a quarter slower on the two cores, and the collaboration is the
+    # one being watched. A cluster elsewhere runs it beside the collaboration.
+    beside = client is not None and client.cluster is None
+    compare = scenario.collaboration.compare_alone
+    alone = _start(client, simulate_alone, scenario) if compare and beside else None
     paths, teaching = _write_demonstrations(demonstrations, out, say)
     started = time.perf_counter()
     logs = read_demonstration_logs(paths)   # learn from the files, as a user's logs would be
@@ -190,9 +196,12 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
     say("Collaboration phase (simulated):")
     collaboration = PhaseTiming()
     record, workcell = simulate_collaboration(scenario, extended, say, collaboration, meshcat)
+    if compare and alone is None:
+        alone = _start(client, simulate_alone, scenario)
+    where_alone = None if client is None else \
+        f"on the Dask cluster, {'beside' if beside else 'after'} the collaboration"
     if alone is not None:
-        say("The same person alone (simulated, no robot"
-            + ("" if client is None else ", on the Dask cluster beside the collaboration") + "):")
+        say("The same person alone (simulated, no robot" + (f", {where_alone}" if where_alone else "") + "):")
         alone_timing = PhaseTiming()
         record.alone = _report(alone.result(), say, alone_timing).value
     notes = [f"could not deliver {object_id}: {reason}"
@@ -207,7 +216,7 @@ def _run_simulated(scenario: Scenario, out: Path, with_meshcat: bool, client=Non
         files.append(replay)
     where = {} if client is None else {
         "teaching": f" (the {n} simulations' own, side by side on the Dask cluster)",
-        "alone": " (on the Dask cluster, beside the collaboration)"}
+        "alone": f" ({where_alone})"}
     timing = {phase: f"{t.wall_s:.1f} s wall, {t.simulated_s:.1f} s simulated, real-time factor "
                      f"{t.real_time_factor:.2f}{where.get(phase, '')}"
               for phase, t in (("teaching", teaching), ("collaboration", collaboration))
