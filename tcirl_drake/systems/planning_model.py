@@ -338,8 +338,8 @@ class PlanningModel:
         carries, ``held`` for left and right) and the nearest of ``objects`` and the
         person's palms, where they were last seen (``inf``: none of them, or none nearer
         than ``within``). Exact pair queries on the planning model's own context, only
-        for the bodies whose bounding spheres come nearer than ``within``: tens of
-        microseconds while the hands are far from the arms."""
+        for the bodies whose bounding spheres come nearer than ``within``: about 0.2 ms
+        while nothing is that near, half of what measuring every pair took."""
         objects = [o for o in objects if o in self._bodies and o not in held]
         targets = [(o, self._bodies[o]) for o in objects] + [
             (f"the person's {side} hand", self._palms[side]) for side in self._palm_seen]

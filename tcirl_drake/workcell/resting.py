@@ -7,10 +7,10 @@ rest and no arm link, palm or moving object comes within WAKE_GAP of it: its fre
 is locked (``Joint.Lock``; SAP leaves a locked body's velocities out of the problem) and
 its shapes' contact with the desk and with every other sleeping object (a fastener asleep
 on its part) is filtered out of SceneGraph's query (which still found the pairs and had
-the plant assemble them: 40-70 pairs by the end of paper_4x3). It wakes, at rest where it lay, as soon as
-something comes that near, before it can reach it: the loop checks every CHECK_PERIOD,
-and the fastest bodies of a paper_4x3 collaboration, the palms, go 1.4 m/s: 2.8 cm in
-20 ms. An object a gripper or a hand holds never sleeps. Drake keeps a joint's lock in
+the plant assemble them: 40-70 pairs by the end of paper_4x3). It wakes, at rest where it
+lay, as soon as something comes that near, before it can reach it: the loop checks every
+CHECK_PERIOD, and the fastest bodies of a paper_4x3 collaboration, the palms, go 1.4 m/s:
+2.8 cm in 20 ms. An object a gripper or a hand holds never sleeps. Drake keeps a joint's lock in
 the plant context and the collision filters in SceneGraph's, so, like the welds, they
 are set from the loop between advances (``simulation.run``).
 """
@@ -46,8 +46,9 @@ class RestingObjects:
         self._local = np.array([centre for centre, _, _ in spheres])
         radius = np.array([r for _, r, _ in spheres])
         self._object_radius, self._mover_radius = radius[: len(objects)], radius[len(objects):]
-        # each object's shapes, filtered out of the contact query with the desk's while it
-        # sleeps: their contact pairs were still assembled for the locked body
+        # each object's shapes, filtered out of the contact query with the desk's and the
+        # other sleeping objects' while it sleeps: their contact pairs were still assembled
+        # for the locked bodies
         self._desk_ids = list(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("desk")))
         self._shape_ids = [list(shapes) for _, _, shapes in spheres[: len(objects)]]
         self._shapes = [GeometrySet(ids) for ids in self._shape_ids]
