@@ -7,8 +7,8 @@ import pytest
 from tcirl_drake.systems.arm_motion import ACCELERATION_LIMIT, TCP_SPEED_LIMIT
 from tcirl_drake.systems.arm_planner import top_down
 from tcirl_drake.systems.delivery_planner import Step, handover_point, ready_point
-from tcirl_drake.systems.dual_arm_controller import (SLOW_SPEED, STOP_DISTANCE, ControllerState,
-                                                     Lane)
+from tcirl_drake.systems.dual_arm_controller import (LET_GO_DELAY, SLOW_SPEED, STOP_DISTANCE,
+                                                     ControllerState, Lane)
 from tcirl_drake.workcell.scenario import load_scenario
 from tcirl_drake.workcell.simulation import delivery_controller
 from tcirl_drake.workcell.station import build_station
@@ -109,6 +109,20 @@ def test_near_a_hand_the_motion_is_played_back_at_the_reduced_speed(station, con
     rate = controller._rate(s, context)
     assert speed[fastest] > 2 * SLOW_SPEED and 0.0 < rate < 1.0
     assert rate * speed[fastest] <= SLOW_SPEED * 1.05
+
+
+def test_a_lanes_share_of_the_lower_bound_ends_at_its_last_handover(controller, poses):
+    # The person can go on once the last object is taken: the arm going back after it is
+    # not part of the step's lower bound, and a lane that hands nothing over bounds nothing.
+    _, ready, high, handover, _ = poses
+    out = Step("move", "left", handover)
+    offer = Step("offer", "left", handover, "part_blue_square_1", hand="right")
+    lane = (Step("move", "left", high), out, offer, Step("wait_released", "left", handover),
+            Step("move", "left", high), Step("move", "left", ready))
+    to_handover = controller._motion(ready, 0, lane[0]).duration + \
+        controller._motion(high, 0, out).duration + LET_GO_DELAY
+    assert controller._lane_time(ready, 0, lane) == pytest.approx(to_handover)
+    assert controller._lane_time(ready, 0, lane[:2]) == 0.0
 
 
 def test_a_move_into_the_other_arms_way_waits_until_it_has_gone(controller, poses):

@@ -107,8 +107,9 @@ class Fluency:
         if total.bound_s:
             lines.append(
                 f"  lower bound (per step the longest of the person taking both objects from the "
-                f"handover poses and assembling, and each arm's plan at the speed limits, both "
-                f"arms at once): {total.bound_s / n:.1f} s a placement; cycle / bound = "
+                f"handover poses and assembling, and each arm's plan up to its last handover at "
+                f"the speed limits, both arms at once): {total.bound_s / n:.1f} s a placement; "
+                f"cycle / bound = "
                 f"{total.cycle_s / total.bound_s:.2f} (per step: " + "; ".join(
                     f"{k.location}: {k.bound_s:.1f}" for k in self.steps) + ")")
         delivered = [k for k in self.steps if k.delivery]

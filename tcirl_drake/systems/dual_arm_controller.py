@@ -59,8 +59,8 @@ GRASP_DEPTH, from ``body_poses``); one taken or moved since the plan is noted
 
 What the planning noted (deliveries skipped, made, objects put back, grasps missed,
 moves re-routed or not cleared) is added up in the state and read with ``notes(context)``; for each
-assistance planned, each lane's time at the speed limits (nothing waited for) with
-``fastest(context)``: the robot's share of the step's lower bound.
+assistance planned, each lane's time to its last handover at the speed limits (nothing
+waited for) with ``fastest(context)``: the robot's share of the step's lower bound.
 """
 
 from __future__ import annotations
@@ -300,9 +300,9 @@ class DualArmController(LeafSystem):
 
     def fastest(self, context) -> tuple[tuple[float, int, float, float], ...]:
         """For each assistance planned: (t, its location, the left lane's and the right
-        lane's time), each lane's moves retimed at the speed limits and nothing waited
-        for (neither the other arm nor the slow-down near the person): the robot's share
-        of the step's lower bound."""
+        lane's time to its last handover), each lane's moves retimed at the speed limits
+        and nothing waited for (neither the other arm nor the slow-down near the person):
+        the robot's share of the step's lower bound."""
         return self._now(context).fastest
 
     def stops(self, context) -> tuple[tuple[float, str, float], ...]:
@@ -320,10 +320,13 @@ class DualArmController(LeafSystem):
         return self._now(context).declines
 
     def _lane_time(self, q: np.ndarray, k: int, steps) -> float:
-        """Arm k's time for ``steps`` from q: its moves as the controller plays them, plus
-        LET_GO_DELAY for each object it hands over."""
+        """Arm k's time for ``steps`` from q up to its last handover: its moves as the
+        controller plays them, plus LET_GO_DELAY for each object it hands over. What it
+        does after that (going back) is not in the person's way; a lane that hands
+        nothing over takes 0 s."""
+        last = max((i for i, step in enumerate(steps) if step.kind == "offer"), default=-1)
         total, q = 0.0, q.copy()
-        for step in steps:
+        for step in steps[: last + 1]:
             if step.kind == "offer":
                 total += LET_GO_DELAY
             elif step.kind == "move":
