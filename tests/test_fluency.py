@@ -34,6 +34,9 @@ def test_the_lower_bound_of_each_step_and_the_ratio_to_it():
     assert lower_bound_s(6.1, (4.0, 9.5)) == 9.5      # the slower arm's lane
     assert lower_bound_s(6.1, (4.0, 5.0)) == 6.1      # the person's own time
     assert lower_bound_s(6.1) == 6.1                  # nothing planned: the person's
+    # planned 2 s before the step began (fetched ahead): those 2 s were the step before's
+    assert lower_bound_s(6.1, (4.0, 9.5), early_s=2.0) == 7.5
+    assert lower_bound_s(6.1, (4.0, 9.5), early_s=12.0) == 6.1
     person, robot = [1, 0, 1, 1], [0, 1, 1, 0]
     fluency = measure_fluency([0.0, 1.0, 2.0, 3.0], person, robot, [(2.0, 5), (4.0, 4)], 0.0)
     bounded = fluency.with_bounds([1.5, 1.7])

@@ -133,10 +133,12 @@ class Fluency:
                                                      "placements": len(self.steps)}}
 
 
-def lower_bound_s(person_s: float, lane_s: Sequence[float] = ()) -> float:
+def lower_bound_s(person_s: float, lane_s: Sequence[float] = (), early_s: float = 0.0) -> float:
     """A step's lower bound: the person's take-and-assemble time or the longest arm lane,
-    whichever is longer (the arms work in parallel, and beside the person)."""
-    return max([person_s, *lane_s])
+    whichever is longer (the arms work in parallel, and beside the person). Lanes planned
+    ``early_s`` before the step began (while the person was at the step before) count
+    only what is left of them when it begins."""
+    return max([person_s, *(max(0.0, lane - early_s) for lane in lane_s)])
 
 
 def measure_fluency(times: Sequence[float], person_active: Sequence[bool],

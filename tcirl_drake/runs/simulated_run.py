@@ -275,7 +275,8 @@ def _step_bound(workcell: Workcell, step: StepFluency) -> float:
     """The step's lower bound (fluency.lower_bound_s): the person taking the part and
     fastener placed at the step's location from the handover poses and assembling them,
     beside each arm's lane of the last assistance planned for that location before the
-    placement (none when the person fetched their own)."""
+    placement (none when the person fetched their own), less what of it fell before the
+    step began (a plan made while the person was still at the step before)."""
     task = workcell.task_state()
     tool = dict(task.tools).get(step.location)
     part = dict(task.parts).get(step.location)
@@ -284,9 +285,12 @@ def _step_bound(workcell: Workcell, step: StepFluency) -> float:
     person = human.take_and_assemble_s(step.location, part, tool, {
         human.part_hand: handover_point(human.part_hand, by.get(part)),
         human.tool_hand: handover_point(human.tool_hand, by.get(tool))}) if part and tool else 0.0
-    lanes = [lanes for t, location, *lanes in workcell.arm_fastest()
-             if location == step.location and t < step.end_s]
-    return lower_bound_s(person, lanes[-1] if lanes else ())
+    planned = [(t, lanes) for t, location, *lanes in workcell.arm_fastest()
+               if location == step.location and t < step.end_s]
+    if not planned:
+        return lower_bound_s(person)
+    t, lanes = planned[-1]
+    return lower_bound_s(person, lanes, early_s=max(0.0, step.start_s - t))
 
 
 def simulate_collaboration(scenario: Scenario, extended: ExtendedTaskModel,
