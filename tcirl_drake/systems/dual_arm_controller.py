@@ -207,14 +207,11 @@ def _back_for(lane: Lane, arm: str, held: str | None) -> tuple:
     and pressed it into the robot's body)."""
     if lane.step is not None and lane.step.back and (held is None or lane.step.object_id == held):
         return lane.step.back
-    done = lane.steps[: lane.index]
+    done, to_do = lane.steps[: lane.index], lane.steps[lane.index:]
     if held is None:
         return last_back(done, arm)
-    carrying = [step for step in done if step.arm == arm and step.back and step.object_id == held]
-    if carrying:
-        return carrying[-1].back
-    return next((step.back for step in lane.steps[lane.index:]
-                 if step.arm == arm and step.back and step.object_id == held), ())
+    carrying = [step for step in done if step.object_id == held]
+    return last_back(carrying, arm) or last_back([step for step in to_do[::-1] if step.object_id == held], arm)
 
 
 def _with(pair: tuple, k: int, value) -> tuple:
