@@ -578,6 +578,59 @@ def test_a_person_about_to_place_waits_for_an_arm_in_the_way(scene, arm_leaves):
     assert np.linalg.norm(right_palm() - home_palm) > 0.02      # on its way to the cell
 
 
+def test_a_person_carries_a_part_away_from_the_gripper_that_handed_it_over_at_once(scene):
+    """The part just taken out of a gripper in the middle, its fingers still there: the
+    person carries it on to its cell, away from the arm, without waiting for the arm to
+    leave (a path that only comes nearer an arm than it starts is in its way)."""
+    from dataclasses import replace as replaced
+    from tcirl_drake.models.yumi import TCP_OFFSET
+    from tcirl_drake.systems.simulated_human import ARM_CLEARANCE, HumanState
+    n = len(_poses(scene))
+    human = _human(replaced(scene, arm_chains=((n, n + 1),)), WorkingStyle(), fetch_all=False)
+    part, tool, goal, middle = "part_blue_square_1", "fastener_square_1", 8, np.array([0.15, 0.0, 0.20])
+    backed_out = middle + HAND_HOLD_OFFSET + [0.073, 0.066, 0.0]    # the palm after M-B
+    gripper = [RigidTransform(list(middle - [0.1, 0, 0])), RigidTransform(list(middle - [0, 0, TCP_OFFSET]))]
+    assert np.linalg.norm(backed_out - HAND_HOLD_OFFSET - middle) < ARM_CLEARANCE
+    simulator = Simulator(human)
+    context = simulator.get_mutable_context()
+    human.GetInputPort("body_poses").FixValue(context, _poses(scene) + gripper)
+    human.GetInputPort("task_state").FixValue(context, TaskState((11, 10)))
+    human.GetInputPort("robot_grasp").FixValue(context, (None, None))
+    q = HOME.copy()
+    q[3:6] = backed_out - SHOULDERS["right"]
+    context.get_mutable_abstract_state(0).set_value(HumanState(q=q, held=(tool, part), goal=goal))
+    simulator.AdvanceTo(0.3)
+    palm = SHOULDERS["right"] + human.GetOutputPort("desired_state").Eval(context)[3:6]
+    x, y, _ = PLACEMENT.cell_centre(GRID, goal)
+    assert palm[0] > backed_out[0] + 0.02                       # on its way to the cell
+    assert np.linalg.norm(palm[:2] - [x + HAND_HOLD_OFFSET[0], y]) < np.linalg.norm(backed_out[:2] - [x + HAND_HOLD_OFFSET[0], y])
+
+
+def test_an_object_held_still_while_the_hands_worked_is_taken_once_they_are_free(scene):
+    """The person watches the arms while the hands work: a part held still in the middle
+    while the left hand went home is reached for the moment that hand is there, not
+    OFFER_STILL_S later."""
+    from tcirl_drake.systems.simulated_human import OFFER_STILL_S, HumanState, HumanStep
+    part, middle = "part_blue_square_1", (0.15, 0.0, 0.20)
+    human, simulator, context = _after_two_placements(scene, (None, part), {part: middle})
+    q = HOME.copy()
+    q[0:3] += [-0.2, 0.1, 0.0]                                  # the left hand out, going home
+    home = SHOULDERS["left"] + HOME[0:3]
+    context.get_mutable_abstract_state(0).set_value(HumanState(
+        q=q, steps=(HumanStep("move", "left", home, element="R-E"),)))
+    t, free, reaching = 0.0, None, None
+    while t < 3.0 and reaching is None:
+        t = round(t + 0.02, 6)
+        simulator.AdvanceTo(t)
+        s = context.get_abstract_state(0).get_value()
+        if free is None and s.motion is not None:
+            free = s.motion.t0 + s.motion.duration
+        if s.goal is not None:
+            reaching = t
+    assert free is not None and free > OFFER_STILL_S        # the part still all the while
+    assert reaching is not None and reaching - free < OFFER_STILL_S / 2     # a few updates
+
+
 def test_a_person_with_the_part_sets_it_down_before_the_fastener_comes(scene):
     """The part taken from the robot and the fastener not yet held out (the middle
     handovers come one after the other): the person puts the part on its cell, then takes

@@ -76,6 +76,8 @@ ARM_CLEARANCE = 0.12              # a hand about to place keeps its palm and wha
 ARM_PATIENCE_S = 3.0              # ... waiting for an arm in the way at most this long
                                   # after it last moved (one moving is going somewhere)
 ARM_MOVED = 0.02                  # an arm point this far (m) from where it was has moved
+ARM_APPROACH = 0.01               # a move starting nearer an arm than ARM_CLEARANCE is in its
+                                  # way only where it comes this much nearer still (m)
 
 
 @dataclass(frozen=True)
@@ -258,6 +260,9 @@ class SimulatedHuman(LeafSystem):
         if s.q is None:
             s = replace(s, q=self._home_q.copy())
         poses = self._poses.Eval(context)
+        # the person watches the arms while the hands work: an object held still while
+        # they finished a motion is seen as held out the moment the hands are free
+        s = replace(s, seen=tuple(self._offered(poses, context, dict(s.seen), t)[1].items()))
         if s.index >= len(s.steps):
             s = self._decide(s, poses, context, t)
         s = self._advance(s, t)
@@ -517,22 +522,26 @@ class SimulatedHuman(LeafSystem):
     def _arm_in_the_way(self, q: np.ndarray, steps, arm: np.ndarray) -> bool:
         """Some point of the hands' paths for ``steps`` from q (the palm, and what it holds
         in front of it) passes within ARM_CLEARANCE of ``arm`` (points along the robot
-        arms): a person does not carry a part into a robot arm (one going back from a
-        handover is slow near the hands, and the path to a cell behind the handover pose
-        crossed it). The person looks before putting the part down; by the time the
-        fastener follows, the arms have gone on."""
+        arms), nearer to it than where that move starts: a person does not carry a part
+        into a robot arm (one going back from a handover is slow near the hands, and the
+        path to a cell behind the handover pose crossed it), but carries one away from the
+        arm that has just handed it over. The person looks before putting the part down;
+        by the time the fastener follows, the arms have gone on."""
         if not len(arm):
             return False
+
+        def clearance(palm):
+            return min(float(np.min(np.linalg.norm(arm - point, axis=1)))
+                       for point in (palm, palm - HAND_HOLD_OFFSET))
         for step in steps:
             if step.kind != "move":
                 continue
             start = self._palm(q, step.hand)
+            limit = min(ARM_CLEARANCE, clearance(start) - ARM_APPROACH)
             for end in self._waypoints(q, step):
                 n = max(1, int(np.ceil(np.linalg.norm(end - start) / 0.02)))
-                for palm in np.linspace(start, end, n + 1):
-                    for point in (palm, palm - HAND_HOLD_OFFSET):
-                        if np.min(np.linalg.norm(arm - point, axis=1)) < ARM_CLEARANCE:
-                            return True
+                if any(clearance(palm) < limit for palm in np.linspace(start, end, n + 1)):
+                    return True
                 start = end
             q = self._q_for(q, step.hand, step.target)
         return False
