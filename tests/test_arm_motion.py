@@ -111,6 +111,32 @@ def test_near_a_hand_the_motion_is_played_back_at_the_reduced_speed(station, con
     assert rate * speed[fastest] <= SLOW_SPEED * 1.05
 
 
+def test_near_a_hand_a_motion_speeding_up_stays_at_the_reduced_speed_until_the_next_update(
+        station, controller, poses):
+    """The rate holds until the next update: it is set for the fastest the motion goes by
+    then, not for how fast it goes now (speeding up out of a handover pose, an arm passed
+    the safety monitor's limit before the next update could slow it)."""
+    _, ready, _, handover, _ = poses
+    motion = controller._retimer.motion(ready, handover)
+    period = 1.0 / 50.0                                   # the controller's default update
+    ts, points = _tcp_path(controller, motion, "left", samples=2000)
+    speed = np.linalg.norm(np.diff(points, axis=0), axis=1) / np.diff(ts)
+    k = int(np.argmax(speed > SLOW_SPEED))                # still speeding up, too fast already
+    window = (ts[:-1] >= ts[k]) & (ts[:-1] <= ts[k] + period)
+    assert speed[window].max() > 1.1 * speed[k]
+    s = ControllerState(lanes=(Lane((Step("move", "left", handover),), motion=motion, progress=ts[k]),
+                               Lane()), q=ready, progress_t=0.0)
+    context = controller.CreateDefaultContext()
+    body_poses = list(station.plant.get_body_poses_output_port().Eval(
+        station.plant.GetMyContextFromRoot(station.create_context())))
+    from pydrake.math import RigidTransform
+    body_poses[station.plant.GetBodyByName("right_hand").index()] = RigidTransform(points[k] + [0.0, 0.0, 0.15])
+    controller.GetInputPort("body_poses").FixValue(context, body_poses)
+    rate = controller._rate(s, context)
+    # at that rate the motion covers less of the window in 20 ms, so this is conservative
+    assert rate * speed[window].max() <= SLOW_SPEED * 1.05
+
+
 def test_a_lanes_share_of_the_lower_bound_ends_at_its_last_handover(controller, poses):
     # The person can go on once the last object is taken: the arm going back after it is
     # not part of the step's lower bound, and a lane that hands nothing over bounds nothing.

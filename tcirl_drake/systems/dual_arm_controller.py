@@ -261,6 +261,7 @@ class DualArmController(LeafSystem):
         self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
         self._state = self.DeclareAbstractState(AbstractValue.Make(ControllerState()))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self._period = 1.0 / rate_hz
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._update)
         # the motions evaluated at the context's time: a smooth reference for the PD
         self.DeclareVectorOutputPort("desired_state", BasicVector(2 * len(actuators)), self._desired,
@@ -411,18 +412,26 @@ class DualArmController(LeafSystem):
             return 1.0
         poses = self._poses.Eval(context)
         palms = [poses[h].translation() for h in self._hand_bodies]
-        q, v = self._reference(s, tuple(lane.progress for lane in s.lanes))
-        rate, h = 1.0, 1e-3
+        now = self._reference(s, tuple(lane.progress for lane in s.lanes))
+        # and where the motions would be at the next update: one speeding up out of a
+        # handover pose went 0.26 m/s by then at the rate of its slower start
+        then = self._reference(s, tuple(lane.progress + self._period for lane in s.lanes))
+        rate = 1.0
         for arm, lane in zip(ARMS, s.lanes):
             if lane.motion is None:
                 continue
-            here = self._planner.tcp_pose(q, arm).translation()
+            here = self._planner.tcp_pose(now[0], arm).translation()
             if min(np.linalg.norm(palm - here) for palm in palms) > NEAR_HAND + SLOW_MARGIN:
                 continue
-            speed = np.linalg.norm(self._planner.tcp_pose(q + h * v, arm).translation() - here) / h
+            speed = max(self._tcp_speed(q, v, arm) for q, v in (now, then))
             if speed > SLOW_SPEED:
                 rate = min(rate, SLOW_SPEED / speed)
         return rate
+
+    def _tcp_speed(self, q: np.ndarray, v: np.ndarray, arm: str, h: float = 1e-3) -> float:
+        """The speed of ``arm``'s TCP at q moving with joint velocities v."""
+        here = self._planner.tcp_pose(q, arm).translation()
+        return float(np.linalg.norm(self._planner.tcp_pose(q + h * v, arm).translation() - here) / h)
 
     # ---------------------------------------------------------------- running
 
