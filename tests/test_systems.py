@@ -524,10 +524,15 @@ def test_a_hand_that_took_an_object_in_the_middle_clears_the_middle_for_the_othe
     assert abs(backed_out[2] - grasped_at[2]) < 0.01
 
 
-def test_an_object_held_still_over_the_stack_is_not_taken_for_one_held_out(scene):
+@pytest.mark.parametrize("waiting_at", [(0.085, 0.11, 0.18), (0.125, 0.16, 0.17)],
+                         ids=["over_the_stack", "at_the_staging_pose"])
+def test_an_object_held_still_over_the_stack_is_not_taken_for_one_held_out(scene, waiting_at):
     """An arm waits over the stack's front row with the fastener until the other arm has
-    left the middle: the person does not reach for it there."""
-    tool, over_the_stack = "fastener_square_1", (0.085, 0.11, 0.18)
+    left the middle, or at its staging pose (STAGE_X) until the hand it brings the object
+    to is free: the person does not reach for it there."""
+    from tcirl_drake.systems.delivery_planner import STAGE_X
+    assert waiting_at[0] <= STAGE_X + 0.005     # the object a few mm off the TCP
+    tool, over_the_stack = "fastener_square_1", waiting_at
     human, simulator, context = _after_two_placements(scene, (tool, None), {tool: over_the_stack})
     simulator.AdvanceTo(2.0)
     assert human.GetOutputPort("desired_state").Eval(context)[:6] == pytest.approx(HOME)

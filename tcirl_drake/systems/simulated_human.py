@@ -66,8 +66,10 @@ TAKE_APPROACH = 0.10              # in front of an object held out (m), short of
 SET_DOWN_FROM = 0.02              # the last stretch of putting an object down (m): P1SE
 OFFER_SPEED = 0.01                # a robot-held object slower than this ...
 OFFER_STILL_S = 0.3               # ... for this long is being offered, once it is
-OFFER_CLEAR_OF_STACK = 0.04       # this far in front of the stack's front row (m): an arm
-                                  # waiting over the stack with an object is not offering it
+OFFER_CLEAR_OF_STACK = 0.055      # this far in front of the stack's front row (m): an arm
+                                  # waiting over the stack with an object, or at its staging
+                                  # pose 4 cm in front of it, is not offering it (the person
+                                  # reached for one there as the arm moved on into the hand)
 PATIENCE_S = 12.0                 # with one object in hand and the robot's grippers empty,
                                   # how long to wait for the other object
 ARM_CLEARANCE = 0.12              # a hand about to place keeps its palm and what it holds
