@@ -22,9 +22,10 @@ from pydrake.trajectories import PathParameterizedTrajectory, PiecewisePolynomia
 from tcirl_drake.systems.immutable import Immutable
 
 # rad/s^2 for every arm joint. The YuMi's data give no joint acceleration limits, only 11
-# m/s^2 at the TCP, which at its 0.3-0.5 m from the shoulders is 20-35 rad/s^2; 5 rad/s^2
-# keeps the stiff joint PD within a few millimetres of the reference.
-ACCELERATION_LIMIT = 5.0
+# m/s^2 at the TCP, which at its 0.3-0.5 m from the shoulders is 20-35 rad/s^2. At 10 rad/s^2
+# (3-5 m/s^2 at the TCP) the stiff joint PD keeps the TCP within 1.5 mm of the reference of
+# one plant step before in 99 % of the updates (6.6 mm at most) over paper_4x3.
+ACCELERATION_LIMIT = 10.0
 TCP_SPEED_LIMIT = 1.5       # m/s, the YuMi's maximum TCP speed
 GRID_SEGMENT = 0.05         # Toppra's grid: a point at least every this much of the path
 
