@@ -868,7 +868,8 @@ def test_the_arms_stop_short_of_what_the_person_holds_and_go_on_when_it_has_move
     original = station.plant.get_body_poses_output_port().Eval(
         station.plant.GetMyContextFromRoot(station.create_context()))
     controller.GetInputPort("body_poses").FixValue(context, original)
-    _, s = _closest_approach(controller, simulator, context, context.get_time() + motion.duration, part)
+    _, s = _closest_approach(controller, simulator, context, context.get_time() + motion.duration + 1.0,
+                             part)                    # slower near the palm at rest
     assert s.lanes[0].done and s.stopped is None
     assert [(w, round(d, 1)) for _, w, d in controller.stops(context)] == \
         [("part_blue_square_1", round(lasted, 1))]

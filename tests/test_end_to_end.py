@@ -3,6 +3,7 @@ collaboration simulated in Drake, the report, the plots and the Meshcat replay, 
 headless browser opens to check where the parts ended up."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -78,7 +79,8 @@ def test_replay_ends_with_every_placed_part_in_its_cell(small_run):
     assert sorted(parts) == [0, 1, 2, 3]
     with meshcat_page(out / "replay.html") as page:
         duration = page.evaluate("() => viewer.animator.duration")
-        assert duration > 30.0
+        simulated = float(re.search(r"([\d.]+) s simulated", report["timing"]["collaboration"])[1])
+        assert duration == pytest.approx(simulated, abs=0.5)      # the whole collaboration
         first_step = report["collaboration"]["table1"][0]["prediction"]
         seek(page, 0.0)
         assert not page.evaluate(_POSITION, "/tcirl/prediction")["visible"]
