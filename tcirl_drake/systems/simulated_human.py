@@ -264,15 +264,17 @@ class SimulatedHuman(LeafSystem):
         poses = self._poses.Eval(context)
         # the person watches the arms while the hands work: an object held still while
         # they finished a motion is seen as held out the moment the hands are free
-        s = replace(s, seen=tuple(self._offered(poses, context, dict(s.seen), t)[1].items()))
+        offer, seen = self._offered(poses, context, dict(s.seen), t)
+        s = replace(s, seen=tuple(seen.items()))
         if s.index >= len(s.steps):
-            s = self._decide(s, poses, context, t)
+            s = self._decide(s, poses, context, t, offer)
         s = self._advance(s, t)
         state.get_mutable_abstract_state(self._state).set_value(s)
         q, v = (s.motion.sample(t) if s.motion is not None else (s.q, np.zeros(6)))
         state.get_mutable_discrete_state().set_value(np.concatenate([q, v]))
 
-    def _decide(self, s: HumanState, poses, context, t: float) -> HumanState:
+    def _decide(self, s: HumanState, poses, context, t: float, offer) -> HumanState:
+        """What to do next, the hands free; ``offer``: what an arm holds out (``_offered``)."""
         task: TaskState = self._task.Eval(context)
         placed = tuple(dict.fromkeys(task.placed + s.placed))
         hands_full = all(h is not None for h in s.held)
@@ -286,7 +288,7 @@ class SimulatedHuman(LeafSystem):
             return replace(s, steps=tuple(placing + self._home()), index=0,
                            placed=s.placed + (s.goal,), goal=None, arm_in_the_way_since=None)
         if s.part_down is not None:
-            return self._fastener_for_part_down(s, poses, context, t)
+            return self._fastener_for_part_down(s, poses, context, t, offer)
         location = self._style.next_location(self._grid, placed)
         if location is None:
             return s
@@ -306,8 +308,6 @@ class SimulatedHuman(LeafSystem):
             return self._fetch_instead(s, poses, chosen, turn, t)
         if s.fetching_own == location:
             return self._fetch_instead(s, poses, location, turn, t)
-        offer, seen = self._offered(poses, context, dict(s.seen), t)
-        s = replace(s, seen=tuple(seen.items()))
         part = s.held[HANDS.index(self.part_hand)]
         if s.goal is not None and part is not None and s.held[HANDS.index(self.tool_hand)] is None \
                 and (offer is None or self._scene.objects[offer[0]].is_part):
@@ -343,7 +343,8 @@ class SimulatedHuman(LeafSystem):
         return replace(s, steps=tuple(placing), index=0, placed=s.placed + (s.goal,),
                        part_down=(s.goal, part), arm_in_the_way_since=None)
 
-    def _fastener_for_part_down(self, s: HumanState, poses, context, t: float) -> HumanState:
+    def _fastener_for_part_down(self, s: HumanState, poses, context, t: float,
+                                offer) -> HumanState:
         """The part is on its cell: put the fastener on it once in hand; until then take
         a fastener held out (nothing else), or fetch one if the robot brings none."""
         location, part = s.part_down
@@ -361,8 +362,6 @@ class SimulatedHuman(LeafSystem):
                 return waiting
             return replace(s, steps=tuple(part_hand_home + placing + self._home()), index=0,
                            goal=None, part_down=None, waiting_since=None, arm_in_the_way_since=None)
-        offer, seen = self._offered(poses, context, dict(s.seen), t)
-        s = replace(s, seen=tuple(seen.items()))
         if offer is not None and self._scene.objects[offer[0]].is_tool:
             return replace(s, steps=tuple(self._taking(self.tool_hand, *offer)), index=0,
                            waiting_since=None)
