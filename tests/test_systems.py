@@ -42,8 +42,8 @@ def _rest(scene):
 
 def test_sensor_reports_the_object_lifted_in_each_hand(scene):
     sensor = HandTrackingSensor(scene, rate_hz=100, resting_heights=_rest(scene))
-    poses = _poses(scene, moved={"part_red_hex_1": (0.5, 0.2, 0.17),      # under the right palm
-                                 "fastener_hex_1": (0.5, -0.2, 0.175)})   # under the left palm
+    poses = _poses(scene, moved={"part_red_hex_1": (0.415, 0.2, 0.195),   # in front of the right
+                                 "fastener_hex_1": (0.42, -0.2, 0.19)})   # and the left fingers
     _, context = _run(sensor, poses, 0.3)
     assert sensor.GetOutputPort("held_objects").Eval(context) == ("fastener_hex_1", "part_red_hex_1")
     np.testing.assert_allclose(sensor.GetOutputPort("hand_positions").Eval(context),
@@ -62,12 +62,25 @@ def test_an_object_on_the_desk_near_a_hand_is_not_held(scene):
     assert sensor.GetOutputPort("held_objects").Eval(context) == (None, None)
 
 
+def test_a_palm_stopped_beside_an_object_held_out_is_not_holding_it(scene):
+    """Lifted from its cell after setting a fastener down, the right palm stands still 8 cm
+    from a fastener an arm holds out beside it (both still for longer than the co-motion
+    window): it is not in the hand, which holds objects in front of its fingers."""
+    sensor = HandTrackingSensor(scene, resting_heights=_rest(scene))
+    palm, beside = np.array([0.28, 0.07, 0.144]), np.array([0.25, 0.14, 0.16])
+    assert np.linalg.norm(beside - palm) < HAND_HOLD_OFFSET[0]     # nearer than a held object
+    poses = _poses(scene, hands=((0.5, -0.2, 0.2), tuple(palm)),
+                   moved={"fastener_square_2": tuple(beside)})
+    _, context = _run(sensor, poses, 0.3)
+    assert sensor.GetOutputPort("held_objects").Eval(context) == (None, None)
+
+
 def test_sensor_noise_dropout_and_misidentification_statistics(scene):
     def faulty(seed):
         return HandTrackingSensor(scene, rate_hz=100, position_noise_m=0.01, dropout=0.2,
                                   misidentification=0.05, seed=seed, resting_heights=_rest(scene))
     sensor = faulty(3)
-    poses = _poses(scene, moved={"part_red_hex_1": (0.5, 0.2, 0.17)})
+    poses = _poses(scene, moved={"part_red_hex_1": (0.415, 0.2, 0.195)})
     samples = sensor.samples(_run(sensor, poses, 20.0)[1])
     frames = 2000
     kept = len(samples)

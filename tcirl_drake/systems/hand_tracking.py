@@ -2,9 +2,10 @@
 
 Input ``body_poses`` (the plant's body poses). At ``rate_hz`` it measures each hand's
 position (plus Gaussian noise) and decides from geometry which object each hand holds:
-the nearest object whose centre is within ``GRASP_RADIUS`` of the palm, that is lifted
-clear of the desk, and that moved with the hand over the last ``CO_MOTION_S`` (a hand
-passing an object the robot holds out is not holding it).
+the nearest object whose centre is within ``GRIP_RADIUS`` of where the hand holds one (in
+front of its fingers, ``HAND_HOLD_OFFSET`` from the palm), that is lifted clear of the
+desk, and that moved with the hand over the last ``CO_MOTION_S`` (a hand passing an
+object the robot holds out is not holding it, nor one that stopped beside it).
 Faults as the scenario sets them: a frame is dropped with probability ``dropout``; a held
 object is reported as another object with probability ``misidentification``.
 
@@ -27,8 +28,11 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from tcirl_drake.learning.demo_log import HandSample
 from tcirl_drake.systems.immutable import Immutable
 from tcirl_drake.systems.scene import SceneIndex
+from tcirl_drake.systems.simulated_human import HAND_HOLD_OFFSET
 
-GRASP_RADIUS = 0.10          # palm centre to held object centre (m); a hand holds at 8 cm
+GRIP_RADIUS = 0.03           # held object centre to the hand's grip point (m). Within 10 cm
+                             # of the palm's centre, a palm that had stopped 10 cm from an
+                             # object held out was taken for holding it, and the gripper let go
 LIFT_CLEARANCE = 0.01        # an object this far above its resting height is off the desk
 CO_MOTION_S = 0.2            # window over which a held object must move with the hand
 CO_MOTION_M = 0.01           # how far their displacements may differ over that window
@@ -83,11 +87,12 @@ class HandTrackingSensor(LeafSystem):
     def held_by_geometry(self, frame: np.ndarray, before: np.ndarray | None = None
                          ) -> tuple[str | None, str | None]:
         """The object each hand holds, from positions alone (no noise; ``frame`` is [body,
-        xyz] in the order of ``_names``): the nearest object near the palm that is lifted
-        and (given the positions ``before``) moving with the hand."""
+        xyz] in the order of ``_names``): the nearest object to the hand's grip point
+        that is lifted and (given the positions ``before``) moving with the hand."""
         palms, objects = frame[:2], frame[2:]
-        distance = np.linalg.norm(objects[None, :, :] - palms[:, None, :], axis=2)   # [hand, object]
-        held = (distance < GRASP_RADIUS) & (objects[:, 2] > self._lifted_z)[None, :]
+        grips = palms - HAND_HOLD_OFFSET
+        distance = np.linalg.norm(objects[None, :, :] - grips[:, None, :], axis=2)   # [hand, object]
+        held = (distance < GRIP_RADIUS) & (objects[:, 2] > self._lifted_z)[None, :]
         if before is not None:
             drift = (objects - before[2:])[None, :, :] - (palms - before[:2])[:, None, :]
             held &= np.linalg.norm(drift, axis=2) <= CO_MOTION_M
