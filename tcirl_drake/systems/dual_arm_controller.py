@@ -413,16 +413,16 @@ class DualArmController(LeafSystem):
         poses = self._poses.Eval(context)
         palms = [poses[h].translation() for h in self._hand_bodies]
         now = self._reference(s, tuple(lane.progress for lane in s.lanes))
-        # and where the motions would be at the next update: one speeding up out of a
-        # handover pose went 0.26 m/s by then at the rate of its slower start
-        then = self._reference(s, tuple(lane.progress + self._period for lane in s.lanes))
-        rate = 1.0
+        then, rate = None, 1.0
         for arm, lane in zip(ARMS, s.lanes):
             if lane.motion is None:
                 continue
             here = self._planner.tcp_pose(now[0], arm).translation()
             if min(np.linalg.norm(palm - here) for palm in palms) > NEAR_HAND + SLOW_MARGIN:
                 continue
+            # and where the motions will be at the next update: one speeding up out of a
+            # handover pose went 0.26 m/s by then at the rate of its slower start
+            then = then or self._reference(s, tuple(lane.progress + self._period for lane in s.lanes))
             speed = max(self._tcp_speed(q, v, arm) for q, v in (now, then))
             if speed > SLOW_SPEED:
                 rate = min(rate, SLOW_SPEED / speed)
