@@ -646,7 +646,7 @@ def test_an_object_held_still_while_the_hands_worked_is_taken_once_they_are_free
         if s.goal is not None:
             reaching = t
     assert free is not None and free > OFFER_STILL_S        # the part still all the while
-    assert reaching is not None and reaching - free < OFFER_STILL_S / 2     # a few updates
+    assert reaching is not None and reaching - free < 0.06 < OFFER_STILL_S   # three 50 Hz updates
 
 
 def test_a_person_with_the_part_sets_it_down_before_the_fastener_comes(scene):

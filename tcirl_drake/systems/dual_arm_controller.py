@@ -84,8 +84,11 @@ from tcirl_drake.systems.policy import ON_SLOT_M, PolicyCommand
 from tcirl_drake.systems.safety_monitor import NEAR_HAND, NEAR_HAND_SPEED
 
 # After the tracker sees the person holding the object, the gripper keeps it this long so
-# the person's grip is established before it opens (a real robot would feel the pull).
-LET_GO_DELAY = 0.4
+# the person's grip is established before it opens (a real robot would feel the pull). The
+# tracker sees the grip about 0.1 s after the hand's G1A has closed it, and the person
+# already moves the object away (M-B) between the closed fingers: at 0.4 s the arm stood
+# at the handover pose 0.2 s longer than the pull needs, in every step's critical path.
+LET_GO_DELAY = 0.2
 # Near the person the arm slows down: while its TCP is within NEAR_HAND + SLOW_MARGIN of a
 # palm, the motion is played back slowly enough that the TCP goes at most SLOW_SPEED. The
 # margins cover the 20 ms until the next update and the PD's lag behind the reference.

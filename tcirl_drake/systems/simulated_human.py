@@ -65,7 +65,10 @@ TAKE_APPROACH = 0.10              # in front of an object held out (m), short of
                                   # when rounding made it longer, palm first into the gripper
 SET_DOWN_FROM = 0.02              # the last stretch of putting an object down (m): P1SE
 OFFER_SPEED = 0.01                # a robot-held object slower than this ...
-OFFER_STILL_S = 0.3               # ... for this long is being offered, once it is
+OFFER_STILL_S = 0.1               # ... for this long is being offered, once it is: the
+                                  # person watches the arm come in while the hands work (the
+                                  # eye focus, EF 0.26 s, overlaps its approach) and reaches
+                                  # once it has stopped; at 0.3 s each handover began late
 OFFER_CLEAR_OF_STACK = 0.055      # this far in front of the stack's front row (m): an arm
                                   # waiting over the stack with an object, or at its staging
                                   # pose 4 cm in front of it, is not offering it (the person
