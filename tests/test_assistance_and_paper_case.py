@@ -40,7 +40,8 @@ def test_nearest_arm_and_part_are_paired(paper_model):
 def test_a_preferred_pair_is_the_nearest_of_those_preferred_and_none_leaves_the_papers_choice(
         paper_model):
     """``prefer`` (the robot's faster pairs) picks among the pairs it accepts, nearest
-    first; when it accepts none, or without it, the choice is the paper's."""
+    first (of several tests, the first that accepts one); when it accepts none, or
+    without it, the choice is the paper's."""
     blue_hex, blue_sq = PartKind.of(shape="hex", colour="blue"), PartKind.of(shape="square", colour="blue")
     stock = _stock(("near_blue", blue_sq, (0.0, 0.25, 0.0)),
                    ("far_blue", blue_hex, (0.0, -0.5, 0.0)),
@@ -60,6 +61,10 @@ def test_a_preferred_pair_is_the_nearest_of_those_preferred_and_none_leaves_the_
     assert (out.tool.object_id, out.tool.arm) == ("hex_tool_near", "left")
     assert ("far_blue", "right", "hex_tool_far", "left") in asked   # the hands come with the pair
     assert generate_assistance(9, *c, prefer=lambda *pair: False) == papers
+    # several, best first: the first that some pair passes chooses
+    assert generate_assistance(9, *c, prefer=(lambda *pair: False, on_two_halves)) == out
+    assert generate_assistance(9, *c, prefer=(on_two_halves, lambda *pair: True)) == out
+    assert generate_assistance(9, *c, prefer=(lambda *pair: False,) * 2) == papers
 
 
 def test_exhausted_stock_is_a_typed_outcome(paper_model):

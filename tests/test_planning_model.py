@@ -361,6 +361,26 @@ def test_a_pair_goes_by_both_arms_at_once_unless_both_lie_on_one_arms_half():
     assert not both_arms_at_once(at(0.11), "right", at(-0.165), "right")  # one hand's arm
 
 
+def test_after_a_fastener_from_one_half_the_next_part_is_preferred_from_the_other():
+    """``pair_preferences``: the arm that brought the last fastener may still hold it out
+    when the next step is planned, so a pair both arms deliver at once with the part on
+    the other arm's half comes first; a fastener from the middle line, or none, leaves
+    only both arms at once."""
+    from types import SimpleNamespace
+    from tcirl_drake.systems.delivery_planner import both_arms_at_once, pair_preferences
+
+    def at(y):
+        return SimpleNamespace(position=(0.05, y, 0.01))
+    first, then = pair_preferences(at(0.22))               # the left arm brought it
+    assert then is both_arms_at_once
+    assert first(at(-0.11), "right", at(0.165), "left")     # the part by the right arm
+    assert not first(at(0.11), "right", at(-0.165), "left")  # by the left arm: it waits
+    assert not first(at(-0.11), "right", at(-0.165), "left")  # one arm: not at once
+    first, _ = pair_preferences(at(-0.22))                  # the right arm brought it
+    assert first(at(0.11), "right", at(-0.165), "left") and not first(at(-0.11), "right", at(0.165), "left")
+    assert pair_preferences(at(0.0)) == pair_preferences(None) == (both_arms_at_once,)
+
+
 def test_the_checkers_verdict_agrees_with_the_plants_signed_distances(station, clearance, planner,
                                                                       at_ready):
     # The arm's TCP at random points just over and beside the stack's objects: the checker

@@ -169,6 +169,30 @@ def test_policy_follows_the_hands_the_person_places_with(scene, paper_extended):
         assert (outcome.part.hand, outcome.tool.hand) == expected
 
 
+def test_policy_prefers_pairs_given_the_fastener_of_the_last_location_placed(scene, paper_extended):
+    """``prefer`` is asked with the stock item of the fastener on the last location placed
+    (where it lay on the stack), None before there is one, and its preferences choose."""
+    asked = []
+
+    def prefer(last_tool):
+        asked.append(last_tool)
+        return (lambda part, part_hand, tool, tool_hand: part.id == "part_blue_square_2",)
+    policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES, prefer=prefer)
+    context = policy.CreateDefaultContext()
+    policy.GetInputPort("body_poses").FixValue(context, _poses(scene))
+    policy.GetInputPort("task_state").FixValue(context, TaskState(
+        (11, 10), parts=((11, "part_blue_crisscross_1"), (10, "part_blue_hex_1")),
+        tools=((11, "fastener_crisscross_1"), (10, "fastener_hex_1"))))
+    command = policy.GetOutputPort("command").Eval(context)
+    assert asked[0].id == "fastener_hex_1" and asked[0].position == tuple(scene.slots["fastener_hex_1"])
+    assert command.outcome.part.object_id == "part_blue_square_2"
+    assert asked[-1].id == command.outcome.tool.object_id     # for ``ahead``, the one offered
+    policy.GetInputPort("task_state").FixValue(context, TaskState((11, 10), parts=(
+        (11, "part_blue_crisscross_1"), (10, "part_blue_hex_1")), tools=((11, None), (10, None))))
+    policy.GetOutputPort("command").Eval(context)
+    assert None in asked
+
+
 def test_policy_replans_from_the_observed_state_and_stock(scene, paper_extended):
     policy = TcirlPolicy(paper_extended, scene, DEFAULT_ARM_HOMES)
     context = policy.CreateDefaultContext()

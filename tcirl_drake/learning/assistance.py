@@ -12,14 +12,15 @@ location and what is missing.
 
 Beyond the paper, a caller that knows its robot can pass ``prefer``: a test of a part and
 fastener pair (with the hands they would go to) that the robot delivers faster, for
-instance both arms at once. The pair is then the nearest, by the same distances, among the
-pairs it prefers, if there is one; without ``prefer`` the choice is the paper's.
+instance both arms at once, or several such tests, best first. The pair is then the
+nearest, by the same distances, among the pairs the first test that any pair passes
+prefers; when none does (or without ``prefer``) the choice is the paper's.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -94,7 +95,8 @@ def _preferred_pair(parts: list[StockItem], c_obj: ObjectConstraints, c_hand: Ha
 
 def generate_assistance(location: int, c_loc: LocationConstraints, c_obj: ObjectConstraints,
                         c_hand: HandConstraints, stock: Stock,
-                        arm_homes: Mapping[str, tuple], prefer: PairPreference | None = None
+                        arm_homes: Mapping[str, tuple],
+                        prefer: PairPreference | Sequence[PairPreference] | None = None
                         ) -> Assistance | NoAssistance:
     label = c_loc.grid.label(location)
     missing_arms = [arm for arm in ARMS if arm not in arm_homes]
@@ -115,7 +117,9 @@ def generate_assistance(location: int, c_loc: LocationConstraints, c_obj: Object
         tools = ", ".join(sorted({c_obj.tool_for(p.kind).name for p in with_tool}))
         return NoAssistance(location, f"the fasteners for the parts that fit location {label} "
                                       f"({tools}) are used up")
-    pair = prefer and _preferred_pair(in_stock, c_obj, c_hand, stock, arm_homes, prefer)
+    tests = () if prefer is None else (prefer,) if callable(prefer) else tuple(prefer)
+    pair = next((found for test in tests if (found := _preferred_pair(
+        in_stock, c_obj, c_hand, stock, arm_homes, test)) is not None), None)
     part, part_arm, part_distance = _nearest([pair[0]] if pair else in_stock, arm_homes)
     tool_kind = c_obj.tool_for(part.kind)
     tool, tool_arm, tool_distance = _nearest(

@@ -104,6 +104,24 @@ def both_arms_at_once(part, part_hand: str, tool, tool_hand: str) -> bool:
         or (_on_the_half_of(tool_arm, part.position) and _on_the_half_of(part_arm, tool.position))
 
 
+def pair_preferences(last_tool) -> tuple:
+    """The policy's preferences among part and fastener pairs (``generate_assistance``),
+    best first, after a step whose fastener was ``last_tool`` (a stock item, or None):
+    both arms at once with the part on the half of the arm that did not bring that
+    fastener, then both arms at once. The next step is planned while the last fastener
+    may still be held out: the arm that brought the step's part is free first, and a part
+    on the other half waited for that fastener's arm (31 of the Table III suite's 144
+    steps, 3.1 s over their bounds on average against 0.9 s for the others)."""
+    if last_tool is None or abs(last_tool.position[1]) <= 0.01:   # on the middle line
+        return (both_arms_at_once,)
+    busy = "left" if last_tool.position[1] > 0 else "right"
+
+    def part_from_the_free_arm(part, part_hand, tool, tool_hand):
+        return both_arms_at_once(part, part_hand, tool, tool_hand) and \
+            not _on_the_half_of(busy, part.position)
+    return part_from_the_free_arm, both_arms_at_once
+
+
 AT_ONCE = "both arms at once"
 THROUGH_THE_MIDDLE = "both arms at once, to the middle in turn"
 IN_TURN = "one arm after the other"

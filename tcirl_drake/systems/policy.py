@@ -96,7 +96,8 @@ class TcirlPolicy(LeafSystem):
     def __init__(self, model: ExtendedTaskModel, scene: SceneIndex,
                  arm_homes: Mapping[str, tuple], human_first: int = 2, prefer=None,
                  rate_hz: float = 50.0):
-        """``prefer``: the part and fastener pairs the robot delivers faster (see
+        """``prefer``: given the fastener of the last step placed (a stock item, or
+        None), the part and fastener pairs the robot delivers faster, best first (see
         ``generate_assistance``); None: the paper's choice. ``rate_hz``: how often the
         promises are kept (see the module)."""
         super().__init__()
@@ -200,9 +201,17 @@ class TcirlPolicy(LeafSystem):
             else:
                 belief = self._model.believe(self.observations(task))
                 prediction = belief.predict(list(task.placed))
+                prefer = self._prefer and self._prefer(self._last_fastener(task))
                 self._memo[key] = (prediction, None if prediction == END else
-                                   belief.assist(prediction, stock, self._homes, self._prefer))
+                                   belief.assist(prediction, stock, self._homes, prefer))
         return self._memo[key]
+
+    def _last_fastener(self, task: TaskState) -> StockItem | None:
+        """The fastener of the last location placed, where it lay on the stack (None
+        before one is on it). For the step after the one under way it is the fastener
+        offered, in the state ``ahead`` is for."""
+        tool = dict(task.tools).get(task.placed[-1]) if task.placed else None
+        return self._items[self._ids.index(tool)] if tool is not None else None
 
     def _calc(self, context, output):
         output.set_value(self._now.Eval(context)[0])

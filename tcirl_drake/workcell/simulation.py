@@ -29,7 +29,7 @@ from tcirl_drake.workcell.station import (GRASP_TCP_HEIGHT, HAND_HOME, YUMI_POSE
                                  resting_height)
 from tcirl_drake.systems.arm_planner import ArmPlanner
 from tcirl_drake.systems.assembly_state import AssemblyStateEstimator
-from tcirl_drake.systems.delivery_planner import DeliveryPlanner, both_arms_at_once
+from tcirl_drake.systems.delivery_planner import DeliveryPlanner, pair_preferences
 from tcirl_drake.systems.dual_arm_controller import DualArmController
 from tcirl_drake.systems.hand_tracking import HandTrackingSensor
 from tcirl_drake.systems.policy import PolicyCommand, TcirlPolicy
@@ -149,7 +149,7 @@ def build_workcell(scenario: Scenario, grid: AssemblyGrid, human: HumanConfig, *
         if model is not None:
             policy = builder.AddNamedSystem("tcirl_policy", TcirlPolicy(
                 model, scene, scenario.workcell.arm_homes(), human_first,
-                prefer=both_arms_at_once if scenario.collaboration.pair_for_both_arms else None))
+                prefer=pair_preferences if scenario.collaboration.pair_for_both_arms else None))
             builder.Connect(poses, policy.GetInputPort("body_poses"))
             builder.Connect(estimator.GetOutputPort("task_state"), policy.GetInputPort("task_state"))
             command = policy.GetOutputPort("command")
