@@ -112,9 +112,11 @@ def pair_preferences(last_tool) -> tuple:
     may still be held out: the arm that brought the step's part is free first, and a part
     on the other half waited for that fastener's arm (31 of the Table III suite's 144
     steps, 3.1 s over their bounds on average against 0.9 s for the others)."""
-    if last_tool is None or abs(last_tool.position[1]) <= 0.01:   # on the middle line
+    halves = [arm for arm in ARMS
+              if last_tool is not None and _on_the_half_of(arm, last_tool.position)]
+    if len(halves) != 1:            # none, or on the middle line: either arm may bring it
         return (both_arms_at_once,)
-    busy = "left" if last_tool.position[1] > 0 else "right"
+    busy = halves[0]
 
     def part_from_the_free_arm(part, part_hand, tool, tool_hand):
         return both_arms_at_once(part, part_hand, tool, tool_hand) and \

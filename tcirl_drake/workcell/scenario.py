@@ -108,7 +108,8 @@ class CollaborationConfig:
     # then move while the person's hands do, and the plans leave the person out)
     fetch_ahead: bool = False
     # among the part and fastener pairs that fit, take the nearest one both arms can fetch at
-    # once, if there is one (off: the paper's nearest part and nearest fastener)
+    # once, if there is one, the part first from the arm that did not bring the last
+    # fastener (off: the paper's nearest part and nearest fastener)
     pair_for_both_arms: bool = True
 
 
